@@ -41,7 +41,10 @@ def test_disc_matches_quadrature_and_solid_angle():
 def test_directional_is_the_zonal_function(rng):
     """Sum_lm lam_l y_lm(d) y_lm(w) reproduces a band-limited g(w . d)."""
     n = 6
-    g = lambda t: 1.0 + t + 3.0 * t**2 - t**5  # degree 5 polynomial: bands 0..5 exactly
+
+    def g(t):  # degree 5 polynomial: bands 0..5 exactly
+        return 1.0 + t + 3.0 * t**2 - t**5
+
     lam = zonal.eigenvalues(g, n)
     d = random_dirs(rng, 1)[0]
     w = random_dirs(rng, 100)
