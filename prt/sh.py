@@ -89,42 +89,58 @@ def check_order(order, name: str = "order") -> int:
 # --------------------------------------------------------------------------- basis
 
 
+def _recurrence_tables(n):
+    """Constants of the normalised Legendre recurrence, tabulated once for l, m < n.
+
+    numba freezes module-level arrays into compiled kernels as constants, so the
+    per-sample kernel does no square roots.
+    """
+    l = np.arange(n, dtype=np.float64)[:, None]
+    m = np.arange(n, dtype=np.float64)[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.sqrt((4 * l * l - 1) / (l * l - m * m))
+        b = np.sqrt(((l - 1) ** 2 - m * m) / (4 * (l - 1) ** 2 - 1))
+    valid = l >= m + 2  # where the three-term recurrence is used
+    a = np.where(valid, a, 0.0)
+    b = np.where(valid, b, 0.0)
+    k = np.arange(n, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        qmm_ratio = np.where(k > 0, np.sqrt((2 * k + 1) / np.maximum(2 * k, 1)), 1.0)
+    return a, b, qmm_ratio, np.sqrt(2 * k + 3)
+
+
+_REC_A, _REC_B, _QMM_RATIO, _SQRT_2M3 = _recurrence_tables(MAX_ORDER + 1)
+
+
 @jit
 def eval_into(x, y, z, order, out):
     """Write the C = order**2 basis values at unit vector (x, y, z) into ``out[:C]``.
 
     A numba kernel, callable from other kernels once per sample. ``out`` is a 1-D float
     array of length >= order**2; ordering i = l*(l+1) + m. No validation: the caller
-    passes a unit vector and a valid order.
+    passes a unit vector and a valid order (<= MAX_ORDER).
     """
-    # m = 0 column: Q_l^0
-    out[0] = _Y00
-    if order == 1:
-        return
     q_mm = _Y00  # Q_m^m, updated as m grows
     c_m = 1.0  # Re (x + iy)^m
     s_m = 0.0  # Im (x + iy)^m
     for m in range(order):
         if m > 0:
-            q_mm = q_mm * math.sqrt((2.0 * m + 1.0) / (2.0 * m))
+            q_mm = q_mm * _QMM_RATIO[m]
             c_new = x * c_m - y * s_m
             s_m = x * s_m + y * c_m
             c_m = c_new
-        # walk up the column l = m, m+1, ...
-        q_prev2 = 0.0
-        q_prev = q_mm
+        # walk up the column l = m, m+1, ... with Q_l^m = a (z Q_{l-1}^m - b Q_{l-2}^m)
+        q_prev2 = q_mm
+        q = q_mm
         for l in range(m, order):
-            if l == m:
-                q = q_mm
-            elif l == m + 1:
-                q = math.sqrt(2.0 * m + 3.0) * z * q_mm
-            else:
-                a = math.sqrt((4.0 * l * l - 1.0) / (l * l - m * m))
-                b = math.sqrt(((l - 1.0) * (l - 1.0) - m * m) / (4.0 * (l - 1.0) * (l - 1.0) - 1.0))
-                q = a * (z * q_prev - b * q_prev2)
-            if l > m:
-                q_prev2 = q_prev
-                q_prev = q
+            if l == m + 1:
+                q = _SQRT_2M3[m] * z * q_mm
+            elif l > m + 1:
+                q_new = _REC_A[l, m] * (z * q - _REC_B[l, m] * q_prev2)
+                q_prev2 = q
+                q = q_new
+            if l == m + 1:
+                q_prev2 = q_mm
             base = l * (l + 1)
             if m == 0:
                 out[base] = q
