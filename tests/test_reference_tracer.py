@@ -1,0 +1,53 @@
+"""Test the test oracle first: the independent path tracer against closed forms."""
+
+import math
+
+import numpy as np
+import trimesh
+from reference_tracer import ReferenceTracer
+
+
+def white(d):
+    return np.ones((d.shape[0], 3))
+
+
+def test_sphere_on_plane_form_factor():
+    """A plane point at distance r from the contact point of a unit sphere loses the
+    sphere's form factor 1/(1+r^2)^(3/2) of its irradiance (a black sphere, no bounce)."""
+    s = trimesh.creation.icosphere(5, radius=1.0)
+    s.vertices += [0, 1, 0]
+    pv = np.array([[-50, 0, -50], [50, 0, -50], [50, 0, 50], [-50, 0, 50.0]])
+    V = np.vstack([s.vertices, pv])
+    F = np.vstack([s.faces, np.array([[0, 2, 1], [0, 3, 2]]) + len(s.vertices)])
+    tr = ReferenceTracer(V, F, np.zeros((len(F), 3)))
+    r = np.array([0.5, 1.0, 2.0, 4.0])
+    pts = np.stack([r, 0 * r, 0 * r], axis=1)
+    n = 20000
+    L = tr.radiance(pts, np.tile([0, 1.0, 0], (4, 1)), np.ones((4, 3)), white, n, 0, seed=1)
+    expect = 1 - 1 / (1 + r**2) ** 1.5
+    sigma = np.sqrt(expect * (1 - expect) / n)  # Bernoulli visibility
+    assert np.all(np.abs(L[:, 0] - expect) < 4 * sigma + 2e-3), (L[:, 0], expect)
+
+
+def test_integrating_sphere_geometric_series():
+    """Inside a sphere of albedo rho with an opening of area fraction f, under constant
+    radiance 1: after k bounces the wall radiance is rho f sum_{j<=k} (rho (1-f))^j."""
+    rho, cap = 0.7, math.radians(60)  # opening: a polar cap of half-angle 60 degrees
+    f = (1 - math.cos(cap)) / 2
+    s = trimesh.creation.icosphere(4, radius=1.0)
+    full_area = s.area
+    c = s.triangles_center
+    keep = c[:, 1] < math.cos(cap)  # remove the faces of the cap around +Y
+    s.update_faces(keep)
+    tr = ReferenceTracer(s.vertices, s.faces, np.full((len(s.faces), 3), rho))
+    # interior points on the bottom of the wall, normals pointing inward
+    p = np.array([[0.0, -0.999, 0.0], [0.5, -0.86, 0.0]])
+    n = -p / np.linalg.norm(p, axis=1, keepdims=True)
+    # the tessellated opening differs from the ideal cap; measure its true fraction
+    f_mesh = 1 - s.area / full_area
+    for k in (0, 1, 3):
+        L = tr.radiance(p, n, np.full((2, 3), rho), white, 20000, k, seed=k)
+        expect = rho * f_mesh * sum((rho * (1 - f_mesh)) ** j for j in range(k + 1))
+        sigma = rho * math.sqrt(f_mesh * (1 - f_mesh) / 20000) * (k + 1)  # crude upper bound
+        assert np.all(np.abs(L[:, 0] - expect) < 4 * sigma), (k, L[:, 0], expect)
+    assert abs(f_mesh - f) < 0.01
