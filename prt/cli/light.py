@@ -1,0 +1,148 @@
+"""``prt light``: project an HDR environment map to SH lighting coefficients (a JSON file).
+
+Pipeline: load (EXR/HDR, layout guessed or given) -> exact SH projection -> optional
+rotation in SH space -> optional window -> light JSON (prt.lightfile); optionally a
+lat-long EXR of the reconstruction and a side-by-side preview PNG (original | SH).
+"""
+
+import logging
+import math
+
+import numpy as np
+
+from prt import envmap, lightfile, sh
+from prt import window as windows
+from prt.atomic import atomic_path
+from prt.cli import add_command
+from prt.errors import PrtError
+from prt.maplayout import LAYOUTS, latlong_directions
+
+log = logging.getLogger("prt")
+
+
+def register(subparsers):
+    p = add_command(
+        subparsers, "light",
+        help="project an HDR environment map to SH lighting (JSON)",
+        description="Project a lat-long or angular HDR environment map (OpenEXR or Radiance "
+                    ".hdr) onto real spherical harmonics and write the radiance coefficients "
+                    "with their metadata as JSON. Rotations are applied in SH space.",
+        examples=[
+            "prt light grace.exr --order 5 -o grace.json",
+            "prt light grace.exr --order 3 -o grace.json   # also prints a three.js block",
+            "prt light probe.hdr --layout angular --rotate euler:0,90,0 --window hann -o p.json",
+            "prt light sky.exr --order 9 --window auto -o sky.json --preview sky.png",
+        ])
+    p.add_argument("map", metavar="MAP", help="environment map (.exr or .hdr)")
+    p.add_argument("--order", type=int, default=5,
+                   help=f"SH order n (bands 0..n-1, n*n coefficients), 1..{sh.MAX_ORDER}")
+    p.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help="map layout (default: EXR envmap attribute, else 2:1 lat-long, "
+                        "1:1 angular)")
+    p.add_argument("--rotate", metavar="SPEC", default=None,
+                   help="rotate the lighting: euler:X,Y,Z (degrees), quat:W,X,Y,Z or "
+                        "axis:X,Y,Z,DEG")
+    p.add_argument("--window", metavar="SPEC", default="none",
+                   help="ringing window: none, hann[:W], lanczos[:W], heat:T or auto "
+                        "(smallest heat window that keeps the lighting non-negative)")
+    p.add_argument("--clamp", action="store_true",
+                   help="set NaN/-Inf/negative pixels to 0 and +Inf to the largest finite "
+                        "value instead of failing")
+    p.add_argument("-o", "--output", required=True, metavar="JSON", help="light file to write")
+    p.add_argument("--preview", metavar="PNG", default=None,
+                   help="write a side-by-side tone-mapped PNG: the map | its SH reconstruction")
+    p.add_argument("--preview-width", type=int, default=512, metavar="PX",
+                   help="width of each half of the preview (lat-long, height = width/2)")
+    p.add_argument("--reconstruction", metavar="EXR", default=None,
+                   help="write the SH reconstruction as a lat-long EXR")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args):
+    order = sh.check_order(args.order, "--order")
+    kind, param = windows.parse(args.window)
+    q = None
+    if args.rotate is not None:
+        from prt.rotation import parse
+
+        q = parse(args.rotate)
+    if args.preview_width < 8 or args.preview_width > 8192:
+        raise PrtError(f"--preview-width must be in 8..8192, got {args.preview_width}")
+    env = envmap.load(args.map, layout=args.layout, clamp=args.clamp)
+    light = lightfile.from_envmap(env, order, rotation=q, window=(kind, param))
+    coeffs = light.coeffs
+    lightfile.save(args.output, coeffs, window=light.window, rotation=light.rotation,
+                   source=light.source)
+    info = light.window
+    dc = coeffs[0] / (2.0 * math.sqrt(math.pi))
+    log.info("wrote %s: order %d (%d coefficients), window %s%s; sphere average RGB "
+             "(%.4g, %.4g, %.4g)", args.output, order, order * order, info["kind"],
+             "" if info["param"] is None else f" {info['param']:.4g}", *dc)
+    if order == 3 and not args.quiet:
+        print(threejs_block(coeffs))
+    if args.reconstruction:
+        envmap.write_reconstruction(args.reconstruction, coeffs, height=max(env.height, 16))
+        log.info("wrote %s", args.reconstruction)
+    if args.preview:
+        write_preview(args.preview, env, coeffs, q, args.preview_width)
+        log.info("wrote %s", args.preview)
+    return 0
+
+
+def threejs_block(coeffs) -> str:
+    """The first 9 RGB coefficients as a three.js ``SphericalHarmonics3`` (``fromArray``).
+
+    three.js orders and normalises bands 0-2 exactly like prt (y00, y1-1, y10, y11, y2-2,
+    y2-1, y20, y21, y22 with the constants of docs/CONVENTIONS.md) and stores radiance
+    coefficients, so the values are copied unchanged.
+    """
+    c = np.asarray(coeffs, dtype=np.float64)[:9]
+    names = ("y00", "y1-1", "y10", "y11", "y2-2", "y2-1", "y20", "y21", "y22")
+    rows = [f"  {r:.9g}, {g:.9g}, {b:.9g},  // {n}" for (r, g, b), n in zip(c, names, strict=True)]
+    return ("// three.js: radiance SH (linear RGB), world frame +Y up\n"
+            "const sh = new THREE.SphericalHarmonics3().fromArray([\n"
+            + "\n".join(rows) + "\n]);")
+
+
+# ----------------------------------------------------------------- preview image
+# A deliberately small display path (exposure -> Reinhard -> sRGB); prt.image owns the
+# general one.
+
+
+def _srgb_encode(x):
+    """sRGB transfer function of linear values in [0, 1]."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+
+
+def _tonemap(linear, exposure):
+    """8-bit sRGB of exposure-scaled linear RGB with the Reinhard curve x / (1 + x)."""
+    x = np.maximum(linear * exposure, 0.0)
+    return np.round(_srgb_encode(x / (1.0 + x)) * 255.0).astype(np.uint8)
+
+
+def preview_images(env, coeffs, rotation, width):
+    """Lat-long (width/2, width, 3) float images of the (rotated) map and its reconstruction."""
+    D = latlong_directions(width // 2, width)
+    return (envmap.lookup(env, D, rotation=rotation).astype(np.float64),
+            envmap.reconstruct(coeffs, D))
+
+
+def preview_array(env, coeffs, rotation, width):
+    """Side-by-side 8-bit image (width/2, 2 width + gap, 3): original | reconstruction,
+    one auto exposure for both (the map's mean luminance maps to 1/3 after Reinhard)."""
+    original, recon = preview_images(env, coeffs, rotation, width)
+    mean = float(np.mean(original @ np.array([0.2126, 0.7152, 0.0722])))
+    exposure = 0.5 / mean if mean > 0 else 1.0
+    gap = np.full((original.shape[0], max(2, width // 64), 3), 64, np.uint8)
+    return np.concatenate([_tonemap(original, exposure), gap, _tonemap(recon, exposure)], axis=1)
+
+
+def write_preview(path, env, coeffs, rotation, width):
+    """Write :func:`preview_array` as a PNG, atomically."""
+    from PIL import Image
+
+    img = preview_array(env, coeffs, rotation, width)
+    with atomic_path(path) as tmp:
+        Image.fromarray(img, "RGB").save(tmp, format="PNG")

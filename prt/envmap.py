@@ -1,0 +1,309 @@
+"""Environment maps: loading, validation, layout, radiance lookup, and the SH lighting API.
+
+An :class:`EnvMap` holds linear RGB radiance (H, W, 3) float32 in one of the two layouts
+of docs/CONVENTIONS.md (``"latlong"`` or ``"angular"``, see :mod:`prt.maplayout`), with
+per-pixel world directions and solid angles computed on demand. Files are OpenEXR
+(:mod:`prt.exr`: scanline or tiled, half or float, RGB/RGBA/Y, any part) or Radiance
+``.hdr`` (:mod:`prt.hdr`), recognised by their magic bytes, not their suffix.
+
+This module is the lighting stage's public face: :func:`project` (SH projection, exact for
+lat-long pixels), :func:`reconstruct`, :func:`window` and :func:`irradiance` are re-exported
+from :mod:`prt.projection` and :mod:`prt.window`. Orientation changes are rotations of the
+coefficients (``prt.sh.rotate``), never pixel edits.
+"""
+
+import logging
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from prt import maplayout
+from prt.errors import PrtError
+from prt.maplayout import LAYOUTS
+from prt.projection import (  # noqa: F401  (re-exported API)
+    project_angular,
+    project_latlong,
+    reconstruct,
+    reconstruct_latlong,
+    write_reconstruction,
+)
+from prt.window import irradiance, window  # noqa: F401  (re-exported API)
+
+log = logging.getLogger("prt")
+
+
+@dataclass(frozen=True, eq=False)
+class EnvMap:
+    """A validated environment map.
+
+    Attributes
+    ----------
+    pixels : (H, W, 3) float32
+        Linear RGB radiance, finite and non-negative, row 0 at the top.
+    layout : str
+        ``"latlong"`` or ``"angular"``.
+    path : Path or None
+        Source file, if loaded from one.
+    repaired : int
+        Number of pixels changed by ``clamp=True`` (0 otherwise).
+    """
+
+    pixels: np.ndarray
+    layout: str
+    path: Path | None = None
+    repaired: int = 0
+
+    @property
+    def height(self) -> int:
+        return self.pixels.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.pixels.shape[1]
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(H, W, 3) float64 world-frame unit vectors of the pixel centres."""
+        return maplayout.directions(self.layout, self.height, self.width)
+
+    @cached_property
+    def solid_angles(self) -> np.ndarray:
+        """(H, W) float64 steradians: exact cells (lat-long) or the centre rule, zero off
+        the disc (angular). Lat-long values are a read-only broadcast of one per row."""
+        return maplayout.solid_angles(self.layout, self.height, self.width)
+
+    @property
+    def name(self) -> str:
+        return f"'{self.path}'" if self.path is not None else "pixels"
+
+
+def _guess_layout(height, width, header_envmap, name):
+    if header_envmap == "ENVMAP_CUBE":
+        raise PrtError(f"envmap {name} is a cube map (EXR envmap=ENVMAP_CUBE); prt reads "
+                       "lat-long and angular maps only")
+    if header_envmap == "ENVMAP_LATLONG":
+        return "latlong", "the EXR envmap attribute"
+    if width == 2 * height:
+        return "latlong", "its 2:1 aspect ratio"
+    if width == height:
+        return "angular", "its 1:1 aspect ratio"
+    raise PrtError(f"cannot guess the layout of envmap {name} ({width}x{height}): lat-long "
+                   "maps are 2:1 and angular maps 1:1; pass --layout or resample the map")
+
+
+def check_layout(layout, height, width, name="pixels"):
+    """Validate a layout name against the image size; returns the layout."""
+    if layout not in LAYOUTS:
+        raise PrtError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if layout == "latlong" and width != 2 * height:
+        raise PrtError(f"envmap {name} is {width}x{height}, but a lat-long map must be "
+                       f"exactly 2:1 (width {2 * height}); wrong --layout or a cropped map?")
+    if layout == "angular" and width != height:
+        raise PrtError(f"envmap {name} is {width}x{height}, but an angular map must be "
+                       "square; wrong --layout?")
+    return layout
+
+
+def from_array(pixels, layout, clamp=False, path=None, _copy=True) -> EnvMap:
+    """Validate an (H, W, 3) radiance array and wrap it as an :class:`EnvMap`.
+
+    Parameters
+    ----------
+    pixels : (H, W, 3), (H, W, 1) or (H, W) array_like
+        Linear radiance; a single channel becomes grey RGB.
+    layout : str
+        ``"latlong"`` or ``"angular"``.
+    clamp : bool
+        Repair invalid pixels instead of rejecting them: NaN, -Inf and negative values
+        become 0, +Inf becomes the largest finite value in the map.
+    path : Path, optional
+        Source file (used in messages).
+
+    Raises
+    ------
+    PrtError
+        Zero-size image, wrong aspect ratio, or (without ``clamp``) NaN/Inf/negative
+        pixels, reported with their counts.
+    """
+    name = f"'{path}'" if path is not None else "pixels"
+    p = np.asarray(pixels)
+    if p.ndim == 2:
+        p = p[:, :, None]
+    if p.ndim != 3 or p.shape[2] not in (1, 3):
+        raise PrtError(f"envmap {name} must have shape (H, W, 3) or (H, W), got {p.shape}")
+    if p.shape[0] == 0 or p.shape[1] == 0:
+        raise PrtError(f"envmap {name} is empty ({p.shape[1]}x{p.shape[0]} pixels)")
+    if not (np.issubdtype(p.dtype, np.floating) or np.issubdtype(p.dtype, np.integer)):
+        raise PrtError(f"envmap {name} must hold numbers, got dtype {p.dtype}")
+    check_layout(layout, p.shape[0], p.shape[1], name)
+    # a private copy: clamping must not touch the caller's array (load owns its own)
+    p = np.array(p, dtype=np.float32, copy=True if _copy else None)
+    if p.shape[2] == 1:
+        p = np.repeat(p, 3, axis=2)
+    if layout == "angular":
+        # Outside the unit disc is not lighting (Debevec's captions live there): zero it so
+        # it can neither fail validation nor leak into lookups.
+        p[maplayout.angular_solid_angles(p.shape[0], p.shape[1]) == 0.0] = 0.0
+    nan = np.isnan(p).any(axis=2)
+    inf = np.isinf(p).any(axis=2)
+    neg = ((p < 0) & np.isfinite(p)).any(axis=2)
+    bad = nan | inf | neg
+    n_bad = int(bad.sum())
+    if n_bad:
+        what = ", ".join(f"{n} {k}" for n, k in ((int(nan.sum()), "NaN"),
+                         (int(inf.sum()), "Inf"), (int(neg.sum()), "negative")) if n)
+        if not clamp:
+            raise PrtError(f"envmap {name}: {n_bad} of {bad.size} pixels are not valid radiance "
+                           f"({what}); fix the map or use --clamp (clamp=True) to set them to 0 "
+                           "(+Inf to the largest finite value)")
+        finite = p[np.isfinite(p)]
+        top = float(finite.max()) if finite.size else 0.0
+        p = np.nan_to_num(p, nan=0.0, posinf=max(top, 0.0), neginf=0.0)
+        np.maximum(p, 0.0, out=p)
+        log.warning("envmap %s: clamped %d pixels (%s)", name, n_bad, what)
+    return EnvMap(pixels=p, layout=layout, path=path, repaired=n_bad if clamp else 0)
+
+
+def _read_pixels(p):
+    """(pixels (H, W, K), channel names, EXR envmap attribute or None) of a file."""
+    from prt import exr, hdr
+
+    if not p.exists():
+        raise PrtError(f"envmap file not found: '{p}'")
+    if not p.is_file():
+        raise PrtError(f"envmap path is not a file: '{p}'")
+    try:
+        with open(p, "rb") as f:
+            head = f.read(4)
+    except OSError as exc:
+        raise PrtError(f"cannot read envmap '{p}': {exc.strerror}") from None
+    if head == exr.MAGIC:
+        img = exr.read(p)
+        return img.pixels, img.channels, img.header.get("envmap")
+    if head[:2] == b"#?":
+        pixels, _ = hdr.read(p)
+        return pixels, ("R", "G", "B"), None
+    raise PrtError(f"envmap '{p}' is neither OpenEXR nor Radiance HDR (unrecognised magic "
+                   "bytes; a PNG/JPEG is not linear HDR data)")
+
+
+def load(path, layout=None, clamp=False) -> EnvMap:
+    """Load an environment map from an OpenEXR or Radiance HDR file.
+
+    Parameters
+    ----------
+    path : str or Path
+    layout : {"latlong", "angular"} or None
+        None guesses: the EXR ``envmap`` attribute when present, else 2:1 is lat-long and
+        1:1 angular. The choice is logged.
+    clamp : bool
+        Repair NaN/Inf/negative pixels instead of rejecting them (see :func:`from_array`).
+
+    Returns
+    -------
+    EnvMap
+        pixels (H, W, 3) float32 linear RGB (a Y-only file becomes grey; alpha is dropped).
+    """
+    p = Path(path)
+    pixels, names, env_attr = _read_pixels(p)
+    H, W = pixels.shape[:2]
+    if H == 0 or W == 0:
+        raise PrtError(f"envmap '{p}' is empty ({W}x{H} pixels)")
+    if all(c in names for c in "RGB"):
+        rgb = pixels[..., [names.index(c) for c in "RGB"]]
+    elif "Y" in names:
+        rgb = pixels[..., [names.index("Y")]]
+    else:
+        raise PrtError(f"envmap '{p}' has channels {', '.join(names)}; need R, G, B or Y")
+    if layout is None:
+        layout, why = _guess_layout(H, W, env_attr, f"'{p}'")
+        log.info("envmap '%s': %dx%d, layout %s (from %s)", p, W, H, layout, why)
+    else:
+        log.info("envmap '%s': %dx%d, layout %s (given)", p, W, H, layout)
+    return from_array(rgb, layout, clamp=clamp, path=p, _copy=False)
+
+
+def project(envmap: EnvMap, order, supersample=2) -> np.ndarray:
+    """Radiance SH coefficients (C, 3) float64 of an environment map, ordered i = l*(l+1) + m.
+
+    Lat-long maps are integrated exactly over each pixel's cell; angular maps with a
+    ``supersample`` x ``supersample`` Gauss–Legendre rule per pixel (prt.projection).
+    """
+    if envmap.layout == "latlong":
+        return project_latlong(envmap.pixels, order)
+    return project_angular(envmap.pixels, order, supersample)
+
+
+def lookup(envmap: EnvMap, dirs, filter="bilinear", rotation=None) -> np.ndarray:
+    """Radiance of the map toward world directions (camera backgrounds, previews).
+
+    Parameters
+    ----------
+    envmap : EnvMap
+    dirs : (..., 3) array_like
+        Unit vectors, world frame.
+    filter : {"bilinear", "nearest"}
+        Bilinear interpolation between pixel centres, wrapping around in longitude
+        (lat-long) and ignoring pixels outside the disc (angular).
+    rotation : (4,) quaternion or (3, 3) matrix, optional
+        Look up the rotated map L(R^-1 w), matching SH coefficients rotated with
+        ``prt.sh.rotate(coeffs, rotation)`` (a background that agrees with the lighting).
+
+    Returns
+    -------
+    (..., 3) float32 radiance.
+    """
+    if filter not in ("bilinear", "nearest"):
+        raise PrtError(f"lookup filter must be 'bilinear' or 'nearest', got {filter!r}")
+    d = np.asarray(dirs, dtype=np.float64)
+    if d.shape[-1:] != (3,):
+        raise PrtError(f"directions must have shape (..., 3), got {d.shape}")
+    flat = d.reshape(-1, 3)
+    n = np.linalg.norm(flat, axis=1, keepdims=True)
+    if not np.all(np.isfinite(flat)) or np.any(n == 0):
+        raise PrtError("lookup directions must be finite and non-zero")
+    flat = flat / n
+    if rotation is not None:
+        from prt.rotation import as_matrix
+
+        flat = flat @ as_matrix(rotation)  # rows R^T d = R^-1 d
+    H, W = envmap.height, envmap.width
+    row, col = maplayout.direction_to_pixel(envmap.layout, H, W, flat)
+    pix = envmap.pixels
+    wrap = envmap.layout == "latlong"
+    if filter == "nearest":
+        i = np.clip(np.floor(row + 0.5).astype(np.int64), 0, H - 1)
+        j = np.floor(col + 0.5).astype(np.int64)
+        j = j % W if wrap else np.clip(j, 0, W - 1)
+        return pix[i, j].reshape(d.shape)
+    i0 = np.floor(row).astype(np.int64)
+    j0 = np.floor(col).astype(np.int64)
+    fi = (row - i0)[:, None]
+    fj = (col - j0)[:, None]
+    inside = None if wrap else envmap.solid_angles > 0.0
+    acc = np.zeros((flat.shape[0], 3))
+    wsum = np.zeros((flat.shape[0], 1))
+    for di, wi in ((0, 1.0 - fi), (1, fi)):
+        ii = np.clip(i0 + di, 0, H - 1)
+        for dj, wj in ((0, 1.0 - fj), (1, fj)):
+            jj = (j0 + dj) % W if wrap else np.clip(j0 + dj, 0, W - 1)
+            w = wi * wj
+            if inside is not None:
+                w = w * inside[ii, jj][:, None]
+            acc += w * pix[ii, jj]
+            wsum += w
+    out = np.where(wsum > 0, acc / np.where(wsum > 0, wsum, 1.0), 0.0)
+    if inside is not None:  # all four neighbours off the disc: fall back to the nearest
+        lost = wsum[:, 0] == 0
+        if np.any(lost):
+            out[lost] = lookup(envmap, flat[lost], "nearest")
+    return out.astype(np.float32).reshape(d.shape)
+
+
+def sphere_average(envmap: EnvMap) -> np.ndarray:
+    """Mean radiance over the sphere (3,), sum L dw / 4 pi (equals L00 / (2 sqrt(pi)))."""
+    w = envmap.solid_angles
+    return np.einsum("hw,hwk->k", w, envmap.pixels.astype(np.float64)) / (4.0 * math.pi)

@@ -1,0 +1,209 @@
+"""The lighting JSON written by ``prt light``: SH radiance coefficients with their metadata.
+
+Layout (``format_version`` 1)::
+
+    {
+      "format": "prt-light", "format_version": 1, "prt_version": "0.1.0",
+      "convention": prt.CONVENTION,
+      "order": 5, "ordering": "i = l*(l+1) + m",
+      "quantity": "radiance", "units": "...",
+      "window": {"kind": "hann", "param": 5.0, "weights": [w_0, ..., w_{n-1}]},
+      "rotation": [w, x, y, z],
+      "source": {"path": "...", "sha256": "...", "layout": "latlong", "width": W,
+                 "height": H, "repaired_pixels": 0},
+      "coefficients": [[r, g, b], ...]          # C = order**2 rows, float64
+    }
+
+``coefficients`` are L_i = integral of L(w) y_i(w) dw in the map's radiance units, world
+frame, after rotation and windowing; a shader evaluates L(w) = sum_i L_i y_i(w), or the
+diffuse radiance (rho / pi) sum_i A_l L_i y_i(n) (prt.window.irradiance).
+"""
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from prt import CONVENTION, __version__, sh
+from prt.atomic import write_text
+from prt.errors import PrtError
+
+FORMAT = "prt-light"
+FORMAT_VERSION = 1
+UNITS = ("radiance SH coefficients L_i = integral of L(w) y_i(w) dw over the sphere, "
+         "in the environment map's linear radiance units, world frame (+Y up)")
+
+
+@dataclass(frozen=True, eq=False)
+class Light:
+    """SH lighting read from a light file.
+
+    Attributes
+    ----------
+    coeffs : (C, 3) float64
+        Radiance coefficients ordered i = l*(l+1) + m.
+    order : int
+    window : dict
+        ``kind``, ``param``, ``weights`` of the window already applied.
+    rotation : (4,) float64
+        Unit quaternion (w, x, y, z) already applied.
+    source : dict
+        Where the coefficients came from (path, sha256, layout, size), possibly empty.
+    """
+
+    coeffs: np.ndarray
+    order: int
+    window: dict = field(default_factory=lambda: {"kind": "none", "param": None})
+    rotation: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    source: dict = field(default_factory=dict)
+
+
+def from_envmap(env, order, rotation=None, window="none") -> Light:
+    """SH lighting of a loaded environment map: project, rotate, window (in that order).
+
+    The one pipeline behind ``prt light`` and scene ``[lighting]`` tables, so both give
+    identical coefficients.
+
+    Parameters
+    ----------
+    env : prt.envmap.EnvMap
+    order : int
+    rotation : (4,) quaternion (w, x, y, z) or (3, 3) matrix, optional
+        Rotates the lighting: L'(w) = L(R^-1 w), applied to the coefficients.
+    window : str or (kind, param)
+        A window spec as on the command line (``"hann:4"``, ``"auto"``, ...).
+
+    Returns
+    -------
+    Light
+        coeffs (C, 3) and the metadata ``save`` writes (source path, sha256, layout, size).
+    """
+    from prt import envmap as _envmap
+    from prt import window as _window
+    from prt.rotation import as_quaternion
+
+    kind, param = _window.parse(window) if isinstance(window, str) else window
+    coeffs = _envmap.project(env, order)
+    q = np.array([1.0, 0.0, 0.0, 0.0]) if rotation is None else as_quaternion(rotation)
+    if rotation is not None:
+        coeffs = sh.rotate(coeffs, q)
+    coeffs, info = _window.window(coeffs, kind, param)
+    source = {"layout": env.layout, "width": env.width, "height": env.height,
+              "repaired_pixels": env.repaired}
+    if env.path is not None:
+        source = {"path": str(env.path), "sha256": sha256(env.path), **source}
+    return Light(coeffs=coeffs, order=sh.check_order(order), window=info.as_dict(), rotation=q,
+                 source=source)
+
+
+def sha256(path) -> str:
+    """Hex sha256 of a file's bytes (read in 1 MiB chunks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _check_coeffs(coeffs, where):
+    c = np.asarray(coeffs, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise PrtError(f"{where}: coefficients must have shape (C, 3), got {c.shape}")
+    order = math.isqrt(c.shape[0])
+    if order < 1 or order * order != c.shape[0]:
+        raise PrtError(f"{where}: {c.shape[0]} coefficient rows is not a square order**2")
+    if not np.all(np.isfinite(c)):
+        raise PrtError(f"{where}: coefficients hold {int(np.sum(~np.isfinite(c)))} NaN/Inf values")
+    return c, order
+
+
+def to_dict(coeffs, window=None, rotation=None, source=None) -> dict:
+    """The JSON document (a dict) for coefficients (C, 3) and their metadata."""
+    c, order = _check_coeffs(coeffs, "light")
+    q = np.array([1.0, 0.0, 0.0, 0.0]) if rotation is None else np.asarray(rotation, float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise PrtError(f"light: rotation must be a quaternion (w, x, y, z), got {rotation!r}")
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "prt_version": __version__,
+        "convention": CONVENTION,
+        "order": order,
+        "ordering": "i = l*(l+1) + m",
+        "quantity": "radiance",
+        "units": UNITS,
+        "window": dict(window) if window else {"kind": "none", "param": None},
+        "rotation": [float(v) for v in q],
+        "source": dict(source or {}),
+        "coefficients": [[float(v) for v in row] for row in c],
+    }
+
+
+def save(path, coeffs, window=None, rotation=None, source=None) -> None:
+    """Write a light file atomically (see the module doc for the layout).
+
+    Parameters
+    ----------
+    path : str or Path
+    coeffs : (C, 3) array_like of float
+        Radiance coefficients, i = l*(l+1) + m.
+    window : dict, optional
+        ``prt.window.Window.as_dict()`` of the applied window.
+    rotation : (4,) quaternion, optional
+    source : dict, optional
+        e.g. ``{"path": ..., "sha256": ..., "layout": ..., "width": ..., "height": ...}``.
+    """
+    doc = to_dict(coeffs, window, rotation, source)
+    # One key per line, one [r, g, b] row per line: readable and easy to paste.
+    lines = [f" {json.dumps(k)}: {json.dumps(v)}" for k, v in doc.items() if k != "coefficients"]
+    rows = ",\n".join(f"  {json.dumps(r)}" for r in doc["coefficients"])
+    write_text(path, "{\n" + ",\n".join(lines) + f',\n "coefficients": [\n{rows}\n ]\n}}\n')
+
+
+def load(path) -> Light:
+    """Read and validate a light file.
+
+    Raises
+    ------
+    PrtError
+        Missing or unparsable file, another format or version, a different SH convention,
+        or coefficients whose count, shape or values do not match ``order``.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise PrtError(f"light file not found: '{p}'")
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PrtError(f"light file '{p}' is not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise PrtError(f"'{p}' is not a prt light file (format must be {FORMAT!r})")
+    if doc.get("format_version") != FORMAT_VERSION:
+        raise PrtError(f"light file '{p}' has format_version {doc.get('format_version')!r}; "
+                       f"this prt reads version {FORMAT_VERSION}")
+    if doc.get("convention") != CONVENTION:
+        raise PrtError(f"light file '{p}' uses SH convention {doc.get('convention')!r}, not "
+                       f"{CONVENTION!r}; regenerate it with this prt")
+    try:
+        c, order = _check_coeffs(doc.get("coefficients"), f"light file '{p}'")
+    except (TypeError, ValueError):
+        raise PrtError(f"light file '{p}': coefficients must be a list of [r, g, b] numbers"
+                       ) from None
+    if doc.get("order") != order:
+        raise PrtError(f"light file '{p}': order {doc.get('order')!r} does not match its "
+                       f"{c.shape[0]} coefficient rows (order {order})")
+    sh.check_order(order, f"light file '{p}' order")
+    try:
+        q = np.asarray(doc.get("rotation", [1.0, 0.0, 0.0, 0.0]), dtype=np.float64)
+    except (TypeError, ValueError):
+        q = np.zeros(0)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise PrtError(f"light file '{p}': rotation must be a quaternion [w, x, y, z]")
+    window = doc.get("window") or {"kind": "none", "param": None}
+    source = doc.get("source") or {}
+    if not isinstance(window, dict) or not isinstance(source, dict):
+        raise PrtError(f"light file '{p}': window and source must be JSON objects")
+    return Light(coeffs=c, order=order, window=window, rotation=q, source=source)

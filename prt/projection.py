@@ -1,0 +1,249 @@
+"""Projection of environment maps onto the real SH basis, and reconstruction from coefficients.
+
+Radiance coefficients L_i = integral of L(w) y_i(w) dw (docs/CONVENTIONS.md), shape (C, K),
+ordered i = l*(l+1) + m, C = order**2, K colour channels.
+
+**Lat-long maps: exact for piecewise-constant pixels.** Each pixel is the cell
+theta in [pi i/H, pi (i+1)/H], phi in [2 pi j/W, 2 pi (j+1)/W] (maplayout). In the local frame
+d' = (x, -z, y), i.e. d' = Rx(+90 deg) d, the lat-long polar angle is the SH polar angle and the
+lat-long azimuth is phi' = pi/2 - phi, so every basis function separates:
+y_lm(d') = N_lm P_l^|m|(cos theta) * {1, cos(m phi'), sin(|m| phi')}. Its integral over a
+cell is a per-row integral of N P(cos theta) sin theta (a trigonometric polynomial of degree
+l + 1 in theta, integrated exactly through its Fourier coefficients) times a per-column
+integral of cos / sin (closed form). The local coefficients c' of L'(d') = L(R d'),
+R = Rx(-90 deg), are then rotated to the world frame with prt.sh: c = D(R) c'.
+Rows are processed in blocks, so memory is O(block x W) beyond the pixels themselves.
+
+**Angular maps** have no separable cells; each pixel is integrated with a q x q
+Gauss–Legendre rule in the (a, b) plane, Jacobian pi^2 sinc(pi r), sub-samples outside the
+unit disc dropped (the Jacobian vanishes at the rim, so the disc edge costs only a
+second-order error). q = 1 is the centre rule of CONVENTIONS.md.
+"""
+
+import math
+
+import numpy as np
+
+from prt import sh
+from prt.errors import PrtError
+from prt.maplayout import angular_jacobian, latlong_directions
+
+#: Memory target (bytes) of one block of float64 work arrays.
+BLOCK_BYTES = 32 * 2 ** 20
+
+#: d = R d' with d' = (x, -z, y): the local projection frame has its polar axis on world +Y.
+_LOCAL_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def _pair_table(order):
+    """Index table pair[l, m] (m <= l, m >= 0) into the per-(l, |m|) columns."""
+    pair = -np.ones((order, order), dtype=np.int64)
+    k = 0
+    for m in range(order):
+        for l in range(m, order):
+            pair[l, m] = k
+            k += 1
+    return pair
+
+
+def row_integrals(height, order):
+    """Integrals over each row band of N_lm P_l^m(cos theta) sin theta d theta.
+
+    Parameters
+    ----------
+    height : int
+        Number of rows H; row i covers theta in [pi i/H, pi (i+1)/H].
+    order : int
+
+    Returns
+    -------
+    (H, P) float64, P = order (order + 1) / 2 columns indexed by ``_pair_table``; N_lm
+    includes the sqrt(2) of m > 0, so row_integrals x column integrals = cell integrals.
+    """
+    pair = _pair_table(order)
+    M = 2 * order + 2  # g has degree <= order in theta: M samples resolve it without aliasing
+    t = 2.0 * math.pi * np.arange(M) / M
+    # y_lm(sin t, 0, cos t) for m >= 0 is N_lm sin^m(t) Q(cos t), the analytic continuation
+    # of N_lm P_l^m(cos theta) to the whole circle (phi = pi gives the (-1)^m for t > pi).
+    Y = sh.evaluate(np.stack([np.sin(t), np.zeros(M), np.cos(t)], axis=1), order)
+    cols = np.empty(pair.max() + 1, dtype=np.int64)
+    for l in range(order):
+        for m in range(l + 1):
+            cols[pair[l, m]] = l * (l + 1) + m
+    g = Y[:, cols] * np.sin(t)[:, None]
+    F = np.fft.rfft(g, axis=0) / M
+    a0 = F[0].real
+    k = np.arange(1, order + 1, dtype=np.float64)
+    ak = 2.0 * F[1:order + 1].real
+    bk = -2.0 * F[1:order + 1].imag
+    h = math.pi / height
+    mid = h * (np.arange(height, dtype=np.float64) + 0.5)
+    # int_{mid-h/2}^{mid+h/2} cos(k t) dt = 2 cos(k mid) sin(k h/2)/k, sin likewise: the
+    # product form avoids cancelling two nearly equal sines.
+    s = 2.0 * np.sin(k * h / 2.0) / k
+    kx = mid[:, None] * k[None, :]
+    return h * a0[None, :] + (np.cos(kx) * s) @ ak + (np.sin(kx) * s) @ bk
+
+
+def column_integrals(width, order):
+    """Integrals over each column of 1, cos(m phi'), sin(m phi') with phi' = pi/2 - phi.
+
+    Returns
+    -------
+    (W, 2 order - 1) float64: column 0 the constant, 1 .. order-1 cos(m phi'),
+    order .. 2 order - 2 sin(m phi') for m = 1 .. order-1.
+    """
+    h = 2.0 * math.pi / width
+    mid = math.pi / 2.0 - h * (np.arange(width, dtype=np.float64) + 0.5)
+    m = np.arange(1, order, dtype=np.float64)
+    s = 2.0 * np.sin(m * h / 2.0) / m
+    mx = mid[:, None] * m[None, :]
+    out = np.empty((width, 2 * order - 1))
+    out[:, 0] = h
+    out[:, 1:order] = np.cos(mx) * s
+    out[:, order:] = np.sin(mx) * s
+    return out
+
+
+def _check_pixels(pixels):
+    p = np.asarray(pixels)
+    if p.ndim == 2:
+        p = p[:, :, None]
+    if p.ndim != 3 or p.shape[0] == 0 or p.shape[1] == 0 or p.shape[2] == 0:
+        raise PrtError(f"pixels must be a non-empty (H, W, K) array, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise PrtError(f"pixels hold {int(np.sum(~np.isfinite(p)))} NaN/Inf values")
+    return p
+
+
+def project_latlong(pixels, order):
+    """Exact SH projection of a lat-long map with piecewise-constant pixels.
+
+    Parameters
+    ----------
+    pixels : (H, W, K) or (H, W) array_like
+        Linear radiance, row 0 at the top (+Y); float32 or float64.
+    order : int
+
+    Returns
+    -------
+    (C, K) float64 radiance coefficients (world frame), ordered i = l*(l+1) + m.
+    """
+    order = sh.check_order(order)
+    p = _check_pixels(pixels)
+    H, W, K = p.shape
+    theta = row_integrals(H, order)
+    phi = column_integrals(W, order)
+    pair = _pair_table(order)
+    local = np.zeros((order * order, K))
+    rows = max(1, BLOCK_BYTES // (8 * W * K))
+    for r0 in range(0, H, rows):
+        blk = np.ascontiguousarray(p[r0:r0 + rows].transpose(0, 2, 1), dtype=np.float64)
+        b = blk.shape[0]
+        A = (blk.reshape(b * K, W) @ phi).reshape(b, K, 2 * order - 1)
+        T = theta[r0:r0 + b]
+        for m in range(order):
+            ls = np.arange(m, order)
+            Tm = T[:, pair[ls, m]]  # (b, order - m)
+            if m == 0:
+                local[ls * (ls + 1)] += Tm.T @ A[:, :, 0]
+            else:
+                local[ls * (ls + 1) + m] += Tm.T @ A[:, :, m]
+                local[ls * (ls + 1) - m] += Tm.T @ A[:, :, order - 1 + m]
+    return sh.rotate(local, _LOCAL_TO_WORLD)
+
+
+def project_angular(pixels, order, supersample=2):
+    """SH projection of a Debevec angular map with a q x q Gauss–Legendre rule per pixel.
+
+    Parameters
+    ----------
+    pixels : (H, W, K) or (H, W) array_like
+        Linear radiance; pixels outside the unit disc are ignored (captions live there).
+    order : int
+    supersample : int
+        q, sub-samples per pixel side (1 = centre rule with the CONVENTIONS solid angles).
+
+    Returns
+    -------
+    (C, K) float64 radiance coefficients, ordered i = l*(l+1) + m.
+    """
+    order = sh.check_order(order)
+    q = int(supersample)
+    if q != supersample or not 1 <= q <= 16:
+        raise PrtError(f"supersample must be an integer in 1..16, got {supersample!r}")
+    p = _check_pixels(pixels)
+    H, W, K = p.shape
+    x, w = np.polynomial.legendre.leggauss(q)
+    x, w = 0.5 * (x + 1.0), 0.5 * w  # nodes and weights on [0, 1]
+    C = order * order
+    out = np.zeros((C, K))
+    rows = max(1, BLOCK_BYTES // (8 * W * q * q * (C + 4)))
+    for r0 in range(0, H, rows):
+        r1 = min(H, r0 + rows)
+        bi = 1.0 - 2.0 * (np.arange(r0, r1)[:, None] + x[None, :]) / H  # (b, q)
+        aj = 2.0 * (np.arange(W)[:, None] + x[None, :]) / W - 1.0  # (W, q)
+        B = bi[:, :, None, None]
+        A = aj[None, None, :, :]
+        jac = angular_jacobian(A, B)  # (b, q, W, q)
+        wt = jac * (w[None, :, None, None] * w[None, None, None, :]) * (4.0 / (W * H))
+        keep = wt > 0.0
+        if not np.any(keep):
+            continue
+        r = math.pi * np.hypot(A, B)
+        phi = np.arctan2(B, A)
+        sr = np.sin(r)
+        d = np.stack(np.broadcast_arrays(sr * np.cos(phi), sr * np.sin(phi), np.cos(r)), -1)
+        vals = np.broadcast_to(p[r0:r1, None, :, None, :], (r1 - r0, q, W, q, K))
+        Y = sh.evaluate(d[keep], order)
+        out += Y.T @ (wt[keep][:, None] * vals[keep].astype(np.float64))
+    return out
+
+
+def reconstruct(coeffs, dirs):
+    """Evaluate band-limited lighting sum_i c_i y_i(w) at directions.
+
+    Parameters
+    ----------
+    coeffs : (C, K) or (C,) array_like
+        Coefficients ordered i = l*(l+1) + m.
+    dirs : (..., 3) array_like
+        World-frame unit vectors.
+
+    Returns
+    -------
+    (..., K) or (...) float64 radiance.
+    """
+    c = np.asarray(coeffs, dtype=np.float64)
+    if c.ndim not in (1, 2) or not np.all(np.isfinite(c)):
+        raise PrtError(f"coefficients must be finite with shape (C,) or (C, K), got {c.shape}")
+    order = sh.order_of(c.shape[0])
+    d = np.asarray(dirs, dtype=np.float64)
+    if d.shape[-1:] != (3,):
+        raise PrtError(f"directions must have shape (..., 3), got {d.shape}")
+    flat = d.reshape(-1, 3)
+    cc = c.reshape(c.shape[0], -1)
+    out = np.empty((flat.shape[0], cc.shape[1]))
+    n = max(1, BLOCK_BYTES // (8 * order * order))
+    for s in range(0, flat.shape[0], n):
+        out[s:s + n] = sh.evaluate(flat[s:s + n], order) @ cc
+    return out.reshape(d.shape[:-1] + c.shape[1:])
+
+
+def reconstruct_latlong(coeffs, height, width=None):
+    """Lat-long image (H, W, K) of the band-limited lighting at pixel centres (W = 2H by default)."""
+    height = int(height)
+    width = 2 * height if width is None else int(width)
+    if height < 1 or width < 1:
+        raise PrtError(f"image size must be positive, got {width}x{height}")
+    return reconstruct(coeffs, latlong_directions(height, width))
+
+
+def write_reconstruction(path, coeffs, height=256, width=None):
+    """Write the band-limited lighting as a lat-long RGB EXR (``envmap`` = latlong)."""
+    from prt import exr
+
+    c = np.asarray(coeffs, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise PrtError(f"RGB coefficients (C, 3) are needed for an EXR, got shape {c.shape}")
+    exr.write(path, reconstruct_latlong(c, height, width), {"envmap": "latlong"})
