@@ -1,0 +1,310 @@
+"""``prt demo``: the whole pipeline on the shipped bunny scene, in a minute or two.
+
+1. Load ``scenes/bunny.toml`` (or ``--scene``) and build its welded mesh.
+2. Precompute the unshadowed, shadowed and interreflected transfer, each cached in
+   ``OUT/cache/`` under a name made of the scene hash (scene file and meshes) and the
+   transfer settings, so a second run reuses them; a stale or corrupt cache file is
+   recomputed.
+3. Project the scene's environment map to SH once and render the three modes from the
+   scene camera (``prt.render.Renderer``), with one exposure for all three so they compare
+   honestly: linear EXR and display PNG each, plus a labelled comparison sheet.
+4. Spin the lighting once around +Y and render a short relighting animation
+   (``prt.relight.animate``: SH rotation matrices, no re-projection): PNG frames and a GIF.
+
+Everything goes through the library's public functions, exactly as a user script would.
+"""
+
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from prt.cli import add_command
+from prt.errors import PrtError
+
+log = logging.getLogger("prt")
+
+#: Shipped scenes, beside the package in a source checkout (``make demo`` runs from one).
+SCENES = Path(__file__).resolve().parents[2] / "scenes"
+MODES = ("unshadowed", "shadowed", "interreflected")
+LABELS = {"unshadowed": "unshadowed", "shadowed": "shadowed",
+          "interreflected": "interreflected"}
+
+#: Auto exposure puts this percentile of the covered pixels' luminance (unshadowed) at 0.7
+#: of display white: bright enough to read, with headroom for the brighter interreflected panel.
+_AUTO_PERCENTILE = 99.0
+_AUTO_WHITE = 0.7
+
+
+def register(subparsers):
+    p = add_command(
+        subparsers, "demo", help="precompute, render and relight the bunny scene",
+        description="Run the whole pipeline on a shipped scene: precompute the unshadowed, "
+                    "shadowed and interreflected transfer (cached by scene hash in "
+                    "OUT/cache), render the three modes and a labelled comparison sheet, and "
+                    "render a relighting animation (the lighting spun once around +Y). "
+                    "Prints where every output is.",
+        examples=["prt demo",
+                  "prt demo --scene scenes/cornell.toml -o out/cornell-demo",
+                  "prt demo --samples 1024 --frames 120 --size 512x512",
+                  "prt demo --size 96x96 --samples 32 --frames 4   # a quick smoke test"])
+    p.add_argument("--scene", default=None, metavar="SCENE.toml",
+                   help="scene file (default: scenes/bunny.toml of the prt checkout)")
+    p.add_argument("-o", "--output", default="out", metavar="DIR",
+                   help="output folder: DIR/demo for images, DIR/cache for transfer")
+    p.add_argument("--size", default=None, metavar="WxH",
+                   help="image size (default: the scene camera's)")
+    p.add_argument("--samples", type=int, default=None,
+                   help="rays per vertex (default: the scene's)")
+    p.add_argument("--bounces", type=int, default=None,
+                   help="interreflection bounces (default: the scene's)")
+    p.add_argument("--spp", type=int, default=4, help="visibility samples per pixel")
+    p.add_argument("--frames", type=int, default=48,
+                   help="frames of the relighting animation (0: no animation)")
+    p.add_argument("--fps", type=float, default=24.0, help="frame rate of the GIF")
+    p.add_argument("--exposure", default="auto", metavar="STOPS",
+                   help="PNG exposure in stops, or 'auto' (the object's 99th-percentile "
+                        "luminance, unshadowed, at 70%% of display white)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="precompute worker threads (default: all CPUs)")
+    p.set_defaults(func=run)
+    return p
+
+
+# ------------------------------------------------------------------------- helpers
+
+
+def default_scene() -> Path:
+    path = SCENES / "bunny.toml"
+    if not path.is_file():
+        raise PrtError(f"the shipped scene {str(path)!r} is missing (prt installed without "
+                       "its source checkout?): pass --scene")
+    return path
+
+
+def cache_path(cache_dir: Path, scene_hash: str, mode: str, order: int, samples: int,
+               bounces: int, tolerance, seed: int) -> Path:
+    """Cache file of one transfer: the scene hash plus every setting that changes it."""
+    if mode == "unshadowed":
+        key = "exact"  # closed form: samples, bounces and seed do not enter
+    else:
+        key = f"s{samples}-seed{seed}"
+        if mode == "interreflected":
+            key += f"-b{bounces}" if tolerance is None else f"-tol{tolerance:g}"
+    return cache_dir / f"{scene_hash[:16]}-{mode}-o{order}-{key}.npz"
+
+
+def cached_transfer(sc, mesh_fn, mode, settings, cache_dir, threads):
+    """Load the transfer of ``mode`` from the cache, or compute and cache it.
+
+    Returns (TransferData, seconds spent computing or None when it came from the cache).
+    """
+    from prt import transfer, transferfile
+
+    order, samples, bounces, tolerance, seed = settings
+    path = cache_path(cache_dir, sc.hash, mode, order, samples, bounces, tolerance, seed)
+    if path.is_file():
+        try:
+            data = transferfile.load(path, scene_hash=sc.hash)
+            log.info("%s transfer: cached %s", mode, path)
+            return data, None
+        except PrtError as exc:  # stale or damaged: recompute rather than fail
+            log.warning("ignoring cache file (%s); recomputing", exc)
+    mesh = mesh_fn()
+    log.info("%s transfer: %d vertices, order %d%s ...", mode, mesh.positions.shape[0], order,
+             "" if mode == "unshadowed" else f", {samples} rays per vertex")
+    res = transfer.compute(mesh, order=order, mode=mode, samples=samples, bounces=bounces,
+                           tolerance=tolerance, seed=seed, threads=threads)
+    data = transferfile.TransferData(
+        coeffs=res.coeffs, positions=mesh.positions, normals=mesh.normals, faces=mesh.faces,
+        albedo=mesh.albedo, object_id=mesh.object_id, double_sided=mesh.double_sided,
+        object_names=mesh.names, order=res.order, mode=res.mode, samples=res.samples,
+        bounces=res.bounces, seed=res.seed, scene_hash=sc.hash)
+    transferfile.save(path, data)
+    rate = f", {res.rays / res.seconds / 1e6:.2f} M rays/s" if res.rays else ""
+    log.info("%s transfer: %.2f s%s -> %s", mode, res.seconds, rate, path)
+    return data, res.seconds
+
+
+def auto_exposure(img, alpha):
+    """Stops that put the object's luminance percentile at display white.
+
+    ``img`` (H, W, 3) linear radiance, ``alpha`` (H, W) coverage by the scene geometry.
+    """
+    lum = img @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+    covered = lum[alpha > 0.5]
+    if covered.size == 0:
+        return 0.0
+    p = float(np.percentile(covered, _AUTO_PERCENTILE))
+    if not math.isfinite(p) or p <= 0.0:
+        return 0.0
+    return float(np.clip(math.log2(_AUTO_WHITE / p), -8.0, 8.0))
+
+
+def _font(size):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1 has one fixed-size bitmap font
+        return ImageFont.load_default()
+
+
+def comparison_sheet(pictures, labels, footer):
+    """Panels side by side, a label above each, a footer line: (H', W', 3) uint8.
+
+    ``pictures`` are (H, W, 3) uint8 display images of equal size.
+    """
+    from PIL import Image, ImageDraw
+
+    H, W = pictures[0].shape[:2]
+    pad = max(4, W // 48)
+    label_h = max(14, W // 14)
+    foot_h = max(12, W // 22)
+    sheet_w = len(pictures) * W + (len(pictures) + 1) * pad
+    sheet_h = label_h + H + foot_h + 2 * pad
+    sheet = Image.new("RGB", (sheet_w, sheet_h), (24, 24, 28))
+    draw = ImageDraw.Draw(sheet)
+    font, small = _font(int(label_h * 0.6)), _font(int(foot_h * 0.6))
+    for k, (pic, label) in enumerate(zip(pictures, labels, strict=True)):
+        x = pad + k * (W + pad)
+        sheet.paste(Image.fromarray(pic, "RGB"), (x, label_h + pad))
+        tw = draw.textlength(label, font=font)
+        draw.text((x + (W - tw) / 2, pad + label_h * 0.15), label, fill=(235, 235, 235),
+                  font=font)
+    draw.text((pad, label_h + H + 1.5 * pad), footer, fill=(170, 170, 175), font=small)
+    return np.asarray(sheet)
+
+
+# ----------------------------------------------------------------------------- run
+
+
+def _check_args(args):
+    if args.samples is not None and args.samples < 1:
+        raise PrtError(f"--samples must be >= 1, got {args.samples}")
+    if args.bounces is not None and args.bounces < 0:
+        raise PrtError(f"--bounces must be >= 0, got {args.bounces}")
+    if not 1 <= args.spp <= 256:
+        raise PrtError(f"--spp must be in 1..256, got {args.spp}")
+    if not 0 <= args.frames <= 10000:
+        raise PrtError(f"--frames must be in 0..10000, got {args.frames}")
+    if not (0 < args.fps <= 100):
+        raise PrtError(f"--fps must be in (0, 100], got {args.fps}")
+    if args.threads is not None and args.threads < 1:
+        raise PrtError(f"--threads must be >= 1, got {args.threads}")
+    if str(args.exposure).strip().lower() == "auto":
+        return None
+    try:
+        stops = float(args.exposure)
+    except ValueError:
+        stops = math.nan
+    if not math.isfinite(stops):
+        raise PrtError(f"--exposure must be a number of stops or 'auto', got {args.exposure!r}")
+    return stops
+
+
+def run(args):
+    from prt import envmap, image, relight
+    from prt import scene as scenemod
+    from prt.cli.render import parse_size
+    from prt.raycast import RayScene
+    from prt.render import Background, Renderer
+
+    t_start = time.perf_counter()
+    exposure = _check_args(args)
+    sc = scenemod.load(args.scene or default_scene())
+    if sc.camera is None or sc.lighting is None:
+        raise PrtError(f"{sc.path}: the demo needs a [camera] and a [lighting] table")
+    camera = sc.camera if args.size is None else sc.camera.resized(*parse_size(args.size))
+    st = sc.transfer
+    samples = st.samples if args.samples is None else args.samples
+    bounces, tolerance = st.bounces, st.tolerance
+    if args.bounces is not None:
+        bounces, tolerance = args.bounces, None
+    settings = (st.order, samples, bounces, tolerance, st.seed)
+    root = Path(args.output)
+    if root.exists() and not root.is_dir():
+        raise PrtError(f"-o {str(root)!r} exists and is not a folder")
+    out_dir, cache_dir = root / "demo", root / "cache"
+
+    # 1-2. Transfer, cached by scene hash. The mesh is built only if something is missing.
+    built = []
+
+    def mesh_fn():
+        if not built:
+            built.append(sc.build())
+        return built[0]
+
+    transfers, computed = {}, {}
+    for mode in MODES:
+        transfers[mode], computed[mode] = cached_transfer(sc, mesh_fn, mode, settings,
+                                                          cache_dir, args.threads)
+    t_pre = time.perf_counter()
+
+    # 3. Lighting once; one visibility buffer's worth of rays per mode (shared Embree scene).
+    env = envmap.load(sc.lighting.envmap, layout=sc.lighting.layout)
+    light = envmap.project(env, st.order)
+    q = sc.lighting.rotation
+    background = Background("envmap", envmaps=(env,))
+    first = transfers[MODES[0]]
+    rays = RayScene(first.positions, first.faces)
+    images, renderers = {}, {}
+    for mode in MODES:
+        d = transfers[mode]
+        renderers[mode] = Renderer(camera, d.positions, d.faces, d.coeffs, d.albedo,
+                                   spp=args.spp, scene=rays)
+        images[mode] = renderers[mode].frame(light, rotation=q, background=background).copy()
+    if exposure is None:
+        exposure = auto_exposure(images["unshadowed"], renderers["unshadowed"].vbuffer.alpha)
+    pictures = []
+    for mode in MODES:
+        image.write_exr(out_dir / f"{mode}.exr", images[mode])
+        pictures.append(image.to_display(images[mode], exposure))
+        image.write_png(out_dir / f"{mode}.png", pictures[-1])
+    inter = transfers["interreflected"]
+    labels = [LABELS["unshadowed"], LABELS["shadowed"],
+              f"interreflected ({inter.bounces} bounce{'s' if inter.bounces != 1 else ''})"]
+    footer = (f"{sc.path.name}: {first.positions.shape[0]} vertices, order {st.order}, "
+              f"{samples} rays/vertex, {Path(sc.lighting.envmap).name}, "
+              f"exposure {exposure:+.2f} EV")
+    sheet = out_dir / "comparison.png"
+    image.write_png(sheet, comparison_sheet(pictures, labels, footer))
+    t_render = time.perf_counter()
+
+    # 4. Relighting: spin the lighting once about +Y (after the scene's own rotation).
+    anim = None
+    if args.frames:
+        orientations = relight.spin_orientations((0.0, 1.0, 0.0), args.frames)
+        weights = relight.crossfade_weights(1, args.frames)
+        # relight logs one line per frame at INFO: keep them for -v only.
+        level = log.level
+        if not args.verbose:
+            log.setLevel(max(level, logging.WARNING))
+        try:
+            anim = relight.animate(renderers["interreflected"], light[None], orientations,
+                                   weights, out_dir / "relight", background=background,
+                                   exposure=exposure, fps=args.fps, base_rotation=q)
+        finally:
+            log.setLevel(level)
+    t_end = time.perf_counter()
+
+    if not args.quiet:
+        pre = sum(s for s in computed.values() if s is not None)
+        cached = [m for m in MODES if computed[m] is None]
+        print(f"prt demo: {sc.path.name}, {first.positions.shape[0]} vertices, "
+              f"{first.faces.shape[0]} faces, order {st.order}, {samples} rays/vertex")
+        print(f"  transfer   {cache_dir}/ ("
+              + (f"cached: {', '.join(cached)}; " if cached else "")
+              + f"{pre:.1f} s precompute, {t_pre - t_start:.1f} s with loading)")
+        print(f"  images     {out_dir}/{{{','.join(MODES)}}}.{{png,exr}} "
+              f"({camera.width}x{camera.height}, exposure {exposure:+.2f} EV)")
+        print(f"  sheet      {sheet}")
+        if anim is not None:
+            print(f"  relight    {out_dir / 'relight'}/ ({len(anim.frames)} frames, "
+                  f"{anim.gif.name}; {anim.render_fps:.0f} fps rendering, "
+                  f"{float(np.mean(anim.shade_ms)):.2f} ms shading per frame)")
+        print(f"  done in {t_end - t_start:.1f} s (render {t_render - t_pre:.1f} s, "
+              f"animation {t_end - t_render:.1f} s)")
+    return 0

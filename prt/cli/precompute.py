@@ -1,0 +1,109 @@
+"""``prt precompute``: a scene file in, a transfer file out.
+
+Loads the scene (:mod:`prt.scene`), builds the welded world mesh, computes the transfer
+(:mod:`prt.transfer`) with a progress bar (ETA, rays/s) and writes the versioned
+``.npz`` (:mod:`prt.transferfile`). Chunks are checkpointed in ``OUT.partial/``; after a
+Ctrl-C or a kill, ``--resume`` continues without recomputing finished chunks and writes
+the same bytes an uninterrupted run would.
+"""
+
+import logging
+from pathlib import Path
+
+from prt import scene as scenemod
+from prt import transfer, transferfile
+from prt.cli import add_command
+from prt.errors import PrtError
+from prt.transfer import MODES
+
+log = logging.getLogger("prt")
+
+
+def register(subparsers):
+    p = add_command(
+        subparsers, "precompute", help="compute per-vertex SH transfer of a scene",
+        description="Compute the per-vertex spherical-harmonics transfer of a TOML scene "
+                    "(unshadowed, shadowed or interreflected) and write it to a .npz file. "
+                    "Options given here override the scene's [transfer] table.",
+        examples=["prt precompute scenes/bunny.toml -o out/bunny.npz",
+                  "prt precompute scenes/cornell.toml -o out/cornell.npz --samples 512 "
+                  "--bounces 3",
+                  "prt precompute scenes/bunny.toml -o out/bunny.npz --resume"])
+    p.add_argument("scene", help="scene file (.toml)")
+    p.add_argument("-o", "--output", required=True, help="transfer file to write (.npz)")
+    p.add_argument("--order", type=int, help="SH order n (n*n coefficients); scene default")
+    p.add_argument("--mode", choices=MODES, help="transfer mode; scene default")
+    p.add_argument("--samples", type=int, help="rays per vertex; scene default")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--bounces", type=int, help="interreflection bounces; scene default")
+    g.add_argument("--tolerance", type=float,
+                   help="bounce until a bounce adds less than this fraction")
+    p.add_argument("--seed", type=int, help="sampling seed; scene default")
+    p.add_argument("--threads", type=int, help="worker threads (default: all CPUs)")
+    p.add_argument("--float16", action="store_true", help="store coefficients as float16")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run from its checkpoint (OUT.partial/)")
+    p.set_defaults(func=run)
+
+
+def checkpoint_folder(output):
+    """Where per-chunk checkpoints of ``output`` live: ``OUT.partial/`` beside it."""
+    out = Path(output)
+    return out.with_name(out.name + ".partial")
+
+
+def run(args):
+    from tqdm import tqdm
+
+    sc = scenemod.load(args.scene)
+    st = sc.transfer
+    order = st.order if args.order is None else args.order
+    mode = st.mode if args.mode is None else args.mode
+    samples = st.samples if args.samples is None else args.samples
+    bounces, tolerance = st.bounces, st.tolerance
+    if args.bounces is not None:
+        bounces, tolerance = args.bounces, None
+    if args.tolerance is not None:
+        tolerance = args.tolerance
+    seed = st.seed if args.seed is None else args.seed
+    transfer.check_settings(order, mode, samples, bounces, tolerance, seed)
+    if args.threads is not None and args.threads < 1:
+        raise PrtError(f"--threads must be >= 1, got {args.threads}")
+    out = Path(args.output)
+    if out.is_dir():
+        raise PrtError(f"output {str(out)!r} is a folder; give a file name such as out.npz")
+
+    mesh = sc.build()
+    V = mesh.positions.shape[0]
+    log.info("%s: %d vertices, %d faces; %s, order %d, %d samples%s", sc.path, V,
+             mesh.faces.shape[0], mode, order, samples,
+             "" if mode != "interreflected" else
+             (f", {bounces} bounces" if tolerance is None else f", tolerance {tolerance}"))
+    total = 0 if mode == "unshadowed" else V * samples
+    quiet = getattr(args, "quiet", False)
+    bar = tqdm(total=total, unit=" rays", unit_scale=True, dynamic_ncols=True,
+               disable=quiet or total == 0, desc="precompute", smoothing=0.1)
+    ckpt = checkpoint_folder(out)
+    try:
+        res = transfer.compute(mesh, order=order, mode=mode, samples=samples,
+                               bounces=bounces, tolerance=tolerance, seed=seed,
+                               threads=args.threads, checkpoint=ckpt, resume=args.resume,
+                               progress=bar.update)
+    except KeyboardInterrupt:
+        bar.close()
+        log.warning("finished chunks are kept in %s; run again with --resume to continue",
+                    ckpt)
+        raise
+    bar.close()
+    coeffs = res.coeffs.astype("float16") if args.float16 else res.coeffs
+    data = transferfile.TransferData(
+        coeffs=coeffs, positions=mesh.positions, normals=mesh.normals, faces=mesh.faces,
+        albedo=mesh.albedo, object_id=mesh.object_id, double_sided=mesh.double_sided,
+        object_names=mesh.names, order=res.order, mode=res.mode, samples=res.samples,
+        bounces=res.bounces, seed=res.seed, scene_hash=sc.hash)
+    transferfile.save(out, data)
+    rate = res.rays / res.seconds if res.seconds > 0 else 0.0
+    if not quiet:
+        print(f"prt precompute: {V} vertices, {res.rays} rays, {res.seconds:.2f} s, "
+              f"{rate / 1e6:.2f} M rays/s -> {out}")
+    return 0

@@ -1,0 +1,91 @@
+"""``prt relight``: an animation of rotating and cross-fading lighting (PNG frames + GIF).
+
+The maps are projected to SH once; each frame rotates the coefficients with the SH
+rotation matrices (orientation slerped between keys, or a spin about an axis) and
+cross-fades them linearly, then shades and resolves the visibility buffer traced once.
+Per-frame shading and image times and the frames per second are reported.
+"""
+
+import logging
+
+import numpy as np
+
+from prt.cli import add_command
+from prt.cli.render import (
+    add_view_options,
+    background_of,
+    envmap_paths,
+    lighting_rotation,
+    load_view,
+    project_lights,
+)
+from prt.errors import PrtError
+
+log = logging.getLogger("prt")
+
+
+def register(subparsers):
+    p = add_command(
+        subparsers, "relight", help="animate rotating / cross-fading lighting",
+        description="Relight a precomputed scene over an animation: the lighting turns "
+                    "(--spin about an axis, or slerp through --keys orientations) and "
+                    "cross-fades between several environment maps in SH coefficient space. "
+                    "Writes frame_0000.png ... and animation.gif into the output folder and "
+                    "reports per-frame shading and image times and the frame rate.",
+        examples=["prt relight scenes/bunny.toml -t out/bunny.npz --envmap grace.exr "
+                  "--frames 120 --spin y -o out/frames/",
+                  "prt relight scenes/bunny.toml -t out/bunny.npz --envmap a.exr b.exr "
+                  "--frames 60 --keys euler:0,0,0 euler:0,90,0 euler:30,180,0 -o out/fade/"])
+    add_view_options(p)
+    p.add_argument("--envmap", nargs="+", metavar="MAP", default=None,
+                   help="one or more environment maps, cross-faded in order (default: the "
+                        "scene's)")
+    p.add_argument("--frames", type=int, default=120, help="number of frames")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--spin", metavar="AXIS", default=None,
+                   help="spin the lighting about x, y, z or X,Y,Z (default: y when no --keys)")
+    g.add_argument("--keys", nargs="+", metavar="SPEC", default=None,
+                   help="key orientations, slerped in order: euler:X,Y,Z, quat:W,X,Y,Z or "
+                        "axis:X,Y,Z,DEG")
+    p.add_argument("--turns", type=float, default=1.0, help="full turns of --spin")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate of the GIF")
+    p.add_argument("--no-gif", action="store_true", help="write the PNG frames only")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args):
+    from prt import envmap, relight, rotation
+
+    if args.frames < 1 or args.frames > 100000:
+        raise PrtError(f"--frames must be in 1..100000, got {args.frames}")
+    if not (0 < args.fps <= 100):
+        raise PrtError(f"--fps must be in (0, 100], got {args.fps}")
+    if args.keys is not None:
+        keys = [rotation.parse(k) for k in args.keys]
+        orientations = relight.key_orientations(keys, args.frames)
+    else:
+        orientations = relight.spin_orientations(relight.parse_axis(args.spin or "y"),
+                                                 args.frames, args.turns)
+    sc, camera, data, renderer = load_view(args)
+    base = lighting_rotation(args, sc)
+    paths, layout = envmap_paths(args, sc)
+    maps = [envmap.load(p, layout=layout) for p in paths]
+    bg = background_of(args, maps)
+    lights = project_lights(args, maps, data.order)
+    weights = relight.crossfade_weights(len(maps), args.frames)
+    anim = relight.animate(renderer, lights, orientations, weights, args.output,
+                           background=bg, exposure=args.exposure, tonemap=args.tonemap,
+                           gif=not args.no_gif, fps=args.fps, base_rotation=base)
+    n = len(anim.frames)
+    shade = float(np.mean(anim.shade_ms))
+    img = float(np.mean(anim.image_ms))
+    write = float(np.mean(anim.write_ms))
+    if not args.quiet:
+        print(f"prt relight: {n} frames {camera.width}x{camera.height}, {data.positions.shape[0]}"
+              f" vertices, order {data.order}: shade {shade:.2f} ms, image {img:.2f} ms, "
+              f"write {write:.2f} ms per frame; {anim.render_fps:.1f} fps rendering, "
+              f"{anim.fps:.1f} fps with file output -> {args.output}"
+              + (f" ({anim.gif.name})" if anim.gif else ""))
+    return 0

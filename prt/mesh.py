@@ -1,0 +1,253 @@
+"""Triangle meshes: loading (OBJ/PLY through trimesh), cleaning, smooth normals, grids.
+
+Cleaning does what a user expects of a mesh for per-vertex shading, in this order:
+weld duplicate vertices (the teapot's patch seams are separate copies of the same
+points), drop degenerate faces (repeated indices after welding or an area below
+:data:`prt.constants.DEGENERATE_AREA`), drop unreferenced vertices. :class:`CleanReport`
+counts what was done. Smooth normals are angle-weighted (Thürmer & Wüthrich 1998):
+unlike area weighting they do not depend on how a flat region is triangulated.
+
+Arrays: vertices (V, 3) float64, faces (F, 3) int64 with counter-clockwise winding seen
+from outside (the right-hand rule gives the outward normal), normals (V, 3) unit.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from prt.constants import DEGENERATE_AREA, WELD_TOLERANCE
+from prt.errors import PrtError
+
+SUFFIXES = (".obj", ".ply")
+
+
+@dataclass(frozen=True)
+class CleanReport:
+    """What :func:`clean` changed: counts of welded vertices, degenerate faces and
+    unreferenced vertices removed."""
+
+    welded: int
+    degenerate: int
+    unreferenced: int
+
+    def __str__(self):
+        return (f"welded {self.welded} duplicate vertices, removed {self.degenerate} "
+                f"degenerate faces and {self.unreferenced} unreferenced vertices")
+
+
+def load_mesh(path):
+    """Read a triangle mesh from an OBJ or PLY file; polygons are triangulated.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+
+    Raises
+    ------
+    PrtError
+        Missing, unreadable or corrupt file, a file without triangles, NaN/Inf
+        coordinates, or face indices outside the vertex list.
+    """
+    import trimesh  # imported here: trimesh is slow to import and only this needs it
+
+    path = Path(path)
+    if path.suffix.lower() not in SUFFIXES:
+        raise PrtError(f"mesh {str(path)!r}: unsupported format {path.suffix!r} "
+                       "(use .obj or .ply)")
+    if not path.is_file():
+        raise PrtError(f"mesh {str(path)!r} not found")
+    try:
+        # process=False keeps the file's vertices; cleaning is ours and reports counts.
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for corrupt input
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PrtError(f"mesh {str(path)!r} is unreadable or corrupt: {msg}") from None
+    vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
+    if faces.size == 0 or vertices.size == 0:
+        raise PrtError(f"mesh {str(path)!r} has no triangles (empty or not a mesh file)")
+    return check_mesh(vertices, faces, where=f"mesh {str(path)!r}")
+
+
+def check_mesh(vertices, faces, where="mesh"):
+    """Validate raw arrays: shapes, finite coordinates, indices in range.
+
+    Returns (vertices (V, 3) float64, faces (F, 3) int64).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise PrtError(f"{where}: vertices must have shape (V, 3) with V > 0, got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
+        raise PrtError(f"{where}: faces must have shape (F, 3) with F > 0, got {f.shape}")
+    if not np.issubdtype(f.dtype, np.integer):
+        raise PrtError(f"{where}: face indices must be integers, got {f.dtype}")
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        raise PrtError(f"{where}: {int(bad.sum())} vertices have NaN/Inf coordinates "
+                       f"(first at index {int(np.argmax(bad))})")
+    f = f.astype(np.int64)
+    if f.min() < 0 or f.max() >= v.shape[0]:
+        raise PrtError(f"{where}: face indices must be in [0, {v.shape[0]}), got "
+                       f"[{int(f.min())}, {int(f.max())}]")
+    return v, f
+
+
+def diagonal(vertices):
+    """Length of the bounding-box diagonal; 1.0 for a single point (avoids a zero scale)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    d = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    return d if d > 0.0 else 1.0
+
+
+def face_areas(vertices, faces):
+    """Triangle areas (F,) and unnormalised normals (F, 3) = cross(p1 - p0, p2 - p0)."""
+    p0, p1, p2 = (vertices[faces[:, k]] for k in range(3))
+    cr = np.cross(p1 - p0, p2 - p0)
+    return 0.5 * np.linalg.norm(cr, axis=1), cr
+
+
+def clean(vertices, faces, where="mesh"):
+    """Weld, remove degenerate faces, drop unreferenced vertices.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int
+    where : str, names the mesh in error messages.
+
+    Returns
+    -------
+    vertices : (V', 3) float64
+    faces : (F', 3) int64, winding kept.
+    report : CleanReport
+
+    Raises
+    ------
+    PrtError
+        When no face survives (every triangle degenerate).
+    """
+    v, f = check_mesh(vertices, faces, where)
+    diag = diagonal(v)
+    # Weld: snap to a grid of pitch WELD_TOLERANCE * diag and merge equal cells. The
+    # first vertex of each cell (in file order) is kept, so coordinates stay exact.
+    keys = np.round((v - v.min(axis=0)) / (WELD_TOLERANCE * diag)).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(first, kind="stable")  # keep file order among survivors
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    welded = v.shape[0] - first.size
+    v = v[first[order]]
+    f = rank[inverse[f]]
+    # Degenerate faces: repeated indices or (near-)zero area.
+    area, _ = face_areas(v, f)
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    degenerate = repeated | (area <= DEGENERATE_AREA * diag * diag)
+    f = f[~degenerate]
+    if f.shape[0] == 0:
+        raise PrtError(f"{where}: every face is degenerate (zero area); nothing to shade")
+    # Unreferenced vertices (the file's own, and those only degenerate faces used).
+    used = np.zeros(v.shape[0], dtype=bool)
+    used[f.ravel()] = True
+    remap = np.cumsum(used) - 1
+    report = CleanReport(welded=int(welded), degenerate=int(degenerate.sum()),
+                         unreferenced=int((~used).sum()))
+    return v[used], remap[f].astype(np.int64), report
+
+
+def vertex_normals(vertices, faces, weighting="angle"):
+    """Smooth unit vertex normals.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int, counter-clockwise seen from the side the normals point to.
+    weighting : "angle" (default; each face weighted by its corner angle at the
+        vertex) or "area" (by face area).
+
+    Returns
+    -------
+    (V, 3) float64 unit vectors. A vertex whose weighted sum cancels (two opposite faces
+    of a zero-thickness sheet) takes the normal of its largest adjacent face.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    area, cr = face_areas(v, f)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fn = cr / np.where(area > 0, 2.0 * area, 1.0)[:, None]
+    if weighting == "angle":
+        w = _corner_angles(v, f)
+    elif weighting == "area":
+        w = np.repeat(area[:, None], 3, axis=1)
+    else:
+        raise PrtError(f"weighting must be 'angle' or 'area', got {weighting!r}")
+    acc = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(acc, f[:, k], fn * w[:, k:k + 1])
+    norm = np.linalg.norm(acc, axis=1)
+    weak = norm <= 1e-12 * np.maximum(1.0, np.max(norm, initial=0.0))
+    if weak.any():  # fall back to the largest adjacent face's normal
+        pick = np.zeros((v.shape[0], 3))
+        o = np.argsort(area, kind="stable")  # ascending: the largest face is written last
+        for k in range(3):
+            pick[f[o, k]] = fn[o]
+        acc[weak] = pick[weak]
+        norm = np.linalg.norm(acc, axis=1)
+    return acc / np.where(norm > 0, norm, 1.0)[:, None]
+
+
+def _corner_angles(v, f):
+    """Interior angle (radians) of every triangle at each of its three corners, (F, 3)."""
+    out = np.empty(f.shape, dtype=np.float64)
+    for k in range(3):
+        a = v[f[:, (k + 1) % 3]] - v[f[:, k]]
+        b = v[f[:, (k + 2) % 3]] - v[f[:, k]]
+        # atan2(|a x b|, a . b) is accurate for all angles, unlike acos of a dot product
+        out[:, k] = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.sum(a * b, axis=1))
+    return out
+
+
+def ground_plane(center, size, resolution):
+    """A horizontal grid (normal +Y) of ``resolution`` x ``resolution`` quads.
+
+    Parameters
+    ----------
+    center : (3,) a point on the plane, the grid's centre (world units)
+    size : (2,) extent in x and z (world units, > 0)
+    resolution : int >= 1, quads per side; each quad is split into two triangles.
+
+    Returns
+    -------
+    vertices : ((resolution + 1)**2, 3) float64, row-major over z then x
+    faces : (2 resolution**2, 3) int64, counter-clockwise seen from +Y
+    """
+    c = np.asarray(center, dtype=np.float64)
+    s = np.asarray(size, dtype=np.float64)
+    if c.shape != (3,) or not np.all(np.isfinite(c)):
+        raise PrtError(f"ground center must be 3 finite numbers, got {center!r}")
+    if s.shape != (2,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise PrtError(f"ground size must be 2 positive numbers, got {size!r}")
+    try:
+        n = int(resolution)
+    except (TypeError, ValueError):
+        n = -1
+    if n != resolution or n < 1:
+        raise PrtError(f"ground resolution must be a positive integer, got {resolution!r}")
+    x = c[0] + s[0] * (np.arange(n + 1) / n - 0.5)
+    z = c[2] + s[1] * (np.arange(n + 1) / n - 0.5)
+    zz, xx = np.meshgrid(z, x, indexing="ij")
+    verts = np.stack([xx.ravel(), np.full(xx.size, c[1]), zz.ravel()], axis=1)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")  # i along z, j along x
+    a = (i * (n + 1) + j).ravel()
+    b, cc, d = a + 1, a + n + 1, a + n + 2  # +x, +z, +x+z
+    # Seen from +Y (looking down -Y) with x right and z down the screen, (a, cc, b)
+    # is counter-clockwise: cross(+z, +x) = +y.
+    faces = np.concatenate([np.stack([a, cc, b], axis=1), np.stack([b, cc, d], axis=1)])
+    return verts, faces.astype(np.int64)

@@ -1,0 +1,229 @@
+"""One frame: shade the vertices, interpolate at the visibility buffer, add the background.
+
+A :class:`Renderer` is built once per camera (it traces the visibility buffer, the only
+ray tracing of rendering) and then turns lighting coefficients into images at
+interactive rates:
+
+1. lighting (C, 3) radiance coefficients, optionally rotated by R with
+   ``prt.sh.rotation_matrix`` (the rotated lighting is L'(w) = L(R^-1 w));
+2. per-vertex outgoing radiance with ``prt.shade.shade`` (albedo / pi times T . L');
+3. interpolation, box filter and coverage compositing with ``prt.vbuffer``;
+4. the background where samples miss: the environment map seen through the camera
+   (``prt.envmap.lookup`` at R^-1 d for view direction d), its band-limited SH
+   reconstruction (the same lighting that shades the object, so the two always agree),
+   or a flat linear-RGB colour.
+
+Images are (H, W, 3) float32 linear radiance in the environment map's units, row 0 at the
+top.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from prt import sh
+from prt.errors import PrtError
+from prt.shade import shade
+from prt.vbuffer import DEFAULT_SPP, VisibilityBuffer
+
+__all__ = ["Renderer", "Background", "fit_order"]
+
+
+def fit_order(light, n_coeffs):
+    """Lighting (C', 3) truncated or zero-padded to ``n_coeffs`` rows.
+
+    Truncation is exact for shading: the transfer has no coefficients beyond its own
+    order, so higher lighting bands contribute nothing to T . L.
+    """
+    light = np.asarray(light, dtype=np.float64)
+    if light.ndim != 2 or light.shape[1] != 3:
+        raise PrtError(f"lighting coefficients must have shape (C, 3), got {light.shape}")
+    sh.order_of(light.shape[0])  # raises unless C is a square
+    if light.shape[0] >= n_coeffs:
+        return np.ascontiguousarray(light[:n_coeffs])
+    out = np.zeros((n_coeffs, 3))
+    out[: light.shape[0]] = light
+    return out
+
+
+@dataclass(frozen=True)
+class Background:
+    """What the camera sees where it misses the scene.
+
+    Attributes
+    ----------
+    kind : {"envmap", "sh", "color"}
+        ``"envmap"``: the map's pixels (bilinear) toward each pixel-centre view
+        direction, rotated like the lighting; ``"sh"``: the reconstruction of the frame's
+        lighting coefficients (all of their bands) in that direction; ``"color"``: a flat
+        colour.
+    color : (3,) linear RGB for ``"color"``
+    envmaps : tuple of prt.envmap.EnvMap for ``"envmap"``; several are blended with the
+        frame's cross-fade weights
+    """
+
+    kind: str = "color"
+    color: tuple = (0.0, 0.0, 0.0)
+    envmaps: tuple = ()
+
+    def __post_init__(self):
+        if self.kind not in ("envmap", "sh", "color"):
+            raise PrtError(f"background must be 'envmap', 'sh' or a colour, got {self.kind!r}")
+        c = np.asarray(self.color, dtype=np.float64)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise PrtError(f"background colour must be 3 finite numbers, got {self.color!r}")
+        object.__setattr__(self, "color", tuple(float(x) for x in c))
+        if self.kind == "envmap" and not self.envmaps:
+            raise PrtError("an 'envmap' background needs an environment map (--envmap)")
+        object.__setattr__(self, "envmaps", tuple(self.envmaps))
+
+    @classmethod
+    def parse(cls, text, envmaps=()):
+        """From a command-line value: ``envmap``, ``sh``, ``black``, ``white`` or ``R,G,B``."""
+        t = str(text).strip().lower()
+        if t in ("envmap", "sh"):
+            return cls(t, envmaps=envmaps)
+        named = {"black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0), "grey": (0.18,) * 3,
+                 "gray": (0.18,) * 3}
+        if t in named:
+            return cls("color", named[t])
+        try:
+            rgb = tuple(float(x) for x in t.split(","))
+        except ValueError:
+            rgb = ()
+        if len(rgb) != 3:
+            raise PrtError(f"--background must be envmap, sh, black, white, grey or R,G,B "
+                           f"(linear), got {text!r}")
+        return cls("color", rgb)
+
+
+class Renderer:
+    """Relight a precomputed scene from one camera.
+
+    Parameters
+    ----------
+    camera : prt.camera.Camera
+    positions : (V, 3) float, world-space vertex positions
+    faces : (F, 3) int, vertex indices (CCW)
+    coeffs : (V, C) or (V, C, 3) float32/float16, transfer (see ``prt.shade``)
+    albedo : (V, 3) float, linear RGB
+    spp : int, visibility-buffer samples per pixel
+    scene : prt.raycast.RayScene, optional, reuse an existing Embree scene
+
+    Attributes
+    ----------
+    vbuffer : prt.vbuffer.VisibilityBuffer, traced once here
+    order : int, SH order of the transfer
+    timings : dict, milliseconds of the last :meth:`frame`: ``shade``, ``interpolate``
+        (resolve and composite) and ``background``
+    """
+
+    def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None):
+        from prt.raycast import RayScene
+
+        coeffs = np.asarray(coeffs)
+        if coeffs.dtype not in (np.float32, np.float16):
+            coeffs = coeffs.astype(np.float32)
+        # One copy now so every frame streams a contiguous array (prt.shade's contract).
+        self.coeffs = np.ascontiguousarray(coeffs)
+        if self.coeffs.ndim not in (2, 3):
+            raise PrtError(f"transfer coefficients must be (V, C) or (V, C, 3), got "
+                           f"{self.coeffs.shape}")
+        V = self.coeffs.shape[0]
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != (V, 3):
+            raise PrtError(f"positions must be ({V}, 3) to match the transfer, got "
+                           f"{positions.shape}")
+        self.faces = np.ascontiguousarray(faces, dtype=np.int32)
+        self.albedo = np.ascontiguousarray(np.broadcast_to(
+            np.asarray(albedo, dtype=np.float32), (V, 3)))
+        self.order = sh.order_of(self.coeffs.shape[1])
+        self.camera = camera
+        self.scene = RayScene(positions, self.faces) if scene is None else scene
+        self.vbuffer = VisibilityBuffer.trace(camera, self.scene, spp)
+        self._radiance = np.empty((V, 3), np.float32)
+        self._basis = {}  # SH order -> (H*W, C) float32 basis at the view directions
+        self.timings = {}
+
+    @classmethod
+    def from_transfer(cls, data, camera, spp=DEFAULT_SPP):
+        """From a ``prt.transferfile.TransferData`` (coeffs, positions, faces, albedo)."""
+        return cls(camera, data.positions, data.faces, data.coeffs, data.albedo, spp)
+
+    @property
+    def shape(self):
+        """(H, W) of the frames."""
+        return self.vbuffer.shape
+
+    def vertex_radiance(self, light):
+        """Per-vertex outgoing radiance (V, 3) float32 for lighting (C', 3) (any order)."""
+        return shade(self.coeffs, fit_order(light, self.coeffs.shape[1]), self.albedo,
+                     out=self._radiance)
+
+    def _sh_basis(self, order):
+        if order not in self._basis:
+            d = self.vbuffer.directions.reshape(-1, 3)
+            self._basis[order] = sh.evaluate(d, order).astype(np.float32)
+        return self._basis[order]
+
+    def background(self, bg, light, rotation=None, weights=None):
+        """Background image (H, W, 3) float32, or a (3,) colour for a flat one.
+
+        ``light`` is the frame's (already rotated) lighting for ``"sh"``; ``rotation``
+        (the frame's lighting rotation R) and ``weights`` (cross-fade weights, one per
+        envmap) apply to ``"envmap"``.
+        """
+        H, W = self.shape
+        if bg.kind == "color":
+            return np.asarray(bg.color, np.float32)
+        if bg.kind == "sh":
+            light = np.asarray(light, dtype=np.float64)
+            Y = self._sh_basis(sh.order_of(light.shape[0]))
+            return (Y @ light.astype(np.float32)).reshape(H, W, 3)
+        from prt import envmap as em
+        from prt.rotation import as_matrix
+
+        d = self.vbuffer.directions.reshape(-1, 3)
+        if rotation is not None:
+            d = d @ as_matrix(rotation)  # rows of R^T d = R^-1 d: where the map is read
+        w = np.ones(1) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.shape != (len(bg.envmaps),):
+            raise PrtError(f"{len(bg.envmaps)} background envmaps but {w.shape} weights")
+        out = np.zeros((d.shape[0], 3), np.float32)
+        for m, wm in zip(bg.envmaps, w, strict=True):
+            if wm != 0.0:
+                out += np.float32(wm) * em.lookup(m, d)
+        return out.reshape(H, W, 3)
+
+    def frame(self, light, rotation=None, background=None, weights=None, out=None):
+        """Render one frame.
+
+        Parameters
+        ----------
+        light : (C', 3) float, radiance SH coefficients of the (unrotated) lighting, any
+            order (the shading uses the transfer's order, the SH background all bands)
+        rotation : (4,) unit quaternion (w, x, y, z) or (3, 3) matrix, optional
+            Rotate the lighting by R: L'(w) = L(R^-1 w), via the SH rotation matrices.
+        background : Background, optional (default black)
+        weights : (M,) float, cross-fade weights of ``background.envmaps`` (default 1)
+        out : (H, W, 3) float32, optional, reused across frames
+
+        Returns
+        -------
+        (H, W, 3) float32 linear radiance.
+        """
+        bg = Background() if background is None else background
+        light = np.asarray(light, dtype=np.float64)
+        t0 = time.perf_counter()
+        if rotation is not None:
+            light = sh.rotation_matrix(rotation, sh.order_of(light.shape[0])) @ light
+        radiance = self.vertex_radiance(light)
+        t1 = time.perf_counter()
+        back = self.background(bg, light, rotation, weights)
+        t2 = time.perf_counter()
+        img = self.vbuffer.resolve(self.faces, radiance, back, out)
+        t3 = time.perf_counter()
+        self.timings = {"shade": 1e3 * (t1 - t0), "background": 1e3 * (t2 - t1),
+                        "interpolate": 1e3 * (t3 - t2)}
+        return img

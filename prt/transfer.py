@@ -1,0 +1,614 @@
+"""Per-vertex SH transfer vectors: unshadowed, shadowed and interreflected.
+
+For vertex v with unit normal n the transfer of incident radiance is
+T_i(v) = integral of V(v, w) max(n . w, 0) y_i(w) dw (shape (V, C), no albedo; Sloan,
+Kautz & Snyder, "Precomputed radiance transfer for real-time rendering in dynamic,
+low-frequency lighting environments", SIGGRAPH 2002). Outgoing radiance is
+L_o(v) = (rho(v) / pi) sum_i T_i(v) L_i (docs/ARCHITECTURE.md, Transfer).
+
+* **unshadowed** (V = 1): the closed form lambda_l y_lm(n) with the clamped-cosine
+  Funk–Hecke eigenvalues lambda_l (:func:`prt.zonal.clamped_cosine`).
+* **shadowed**: V from Embree OCCLUDED queries against the whole scene.
+* **interreflected**: T = T_0 + T_1 + ..., per colour channel c (shape (V, C, 3)), with
+  T_0 the shadowed transfer and T_(b+1)(v) = integral over the directions that hit
+  something of max(n . w, 0) (rho_c(h) / pi) T_b(h) dw, h the hit point, where T_b(h)
+  and rho(h) are interpolated barycentrically from the hit triangle's vertices. The
+  bounce operator B (V x V, sparse) is built once from INTERSECT hits and applied per
+  bounce: T_(b+1) = B (rho_c * T_b).
+
+Estimator. Directions are cosine-distributed (pdf cos / pi), so each sample of
+integral V cos y_i dw contributes (pi / S) V y_i and each hit of the bounce integral
+contributes (1 / S) rho T(h). Vertex v's directions are one of
+:data:`prt.constants.N_BASE_SETS` shifted Fibonacci lattices in the local frame, turned
+about n by a per-vertex angle (:mod:`prt.sampling`). The projection integrates the
+minority set of each vertex: when at most half its rays are blocked,
+T = T_unshadowed - (pi / S) sum over blocked y(w) (the exact cosine lobe as a control
+variate: a vertex that sees the whole sky gets the closed form exactly); otherwise
+T = (pi / S) sum over free y(w) (a vertex that sees nothing gets exactly zero). Both
+are unbiased; they differ by the quadrature error of the unshadowed integral, O(1/S)
+for these stratified sets. The basis is evaluated (``prt.sh.eval_into``) only for the
+minority rays, so the projection costs far less than the ray casting.
+
+Rays start at p + eps n (embreex fixes tnear = 0; eps from :mod:`prt.constants`). Every
+face occludes. A ray that reaches the back of a single-sided face gathers nothing
+(that side reflects no light, as Mitsuba's one-sided diffuse BSDF); the back of a
+double-sided face reflects the radiance its vertices' transfer gives (the same value
+a renderer shows on both sides of it).
+
+Work is split in chunks of about :data:`prt.constants.CHUNK_RAYS` rays, run on a thread
+pool (all kernels and Embree release the GIL), each chunk optionally checkpointed to a
+folder so an interrupted run resumes without recomputing finished chunks. Results are
+bit-identical for a given seed whatever the threads, chunk completion order or
+interruptions.
+"""
+
+import hashlib
+import json
+import logging
+import math
+import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import prange
+
+import prt
+from prt import atomic, sh
+from prt._jit import jit, pjit
+from prt.constants import (
+    CHUNK_RAYS,
+    FLOAT32_EPS,
+    N_BASE_SETS,
+    RAY_OFFSET_FACTOR,
+    RAY_OFFSET_FLOOR_ULPS,
+)
+from prt.errors import PrtError
+from prt.mesh import diagonal
+from prt.sampling import base_sets, check_seed, vertex_set_into
+from prt.sh import eval_into  # numba-callable basis kernel
+
+log = logging.getLogger("prt")
+
+MODES = ("unshadowed", "shadowed", "interreflected")
+
+#: Upper limit on bounces when iterating to a tolerance: a closed room of albedo 0.99
+#: needs ~1400 bounces to converge to 1e-6; 10000 only guards against rho >= 1 loops.
+MAX_BOUNCES = 10000
+
+
+@dataclass
+class TransferResult:
+    """Output of :func:`compute`.
+
+    Attributes
+    ----------
+    coeffs : (V, C) float32 (unshadowed, shadowed) or (V, C, 3) float32
+        (interreflected, per linear RGB channel); C = order**2, ordered l*(l+1)+m.
+    order, samples, seed : int
+    mode : str
+    bounces : int, bounces actually applied (0 for the direct modes)
+    rays : int, rays cast by this call (0 for unshadowed; a resumed run counts only
+        the chunks it computed)
+    seconds : float, wall time of the ray casting and projection
+    """
+
+    coeffs: np.ndarray
+    order: int
+    mode: str
+    samples: int
+    bounces: int
+    seed: int
+    rays: int
+    seconds: float
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@jit
+def _rays_kernel(P, N, eps, lo, hi, base, seed, O, D, R, J):
+    """Origins O and directions D (float32, ((hi-lo)*S, 3)) of vertices lo..hi-1; R
+    ((hi-lo), 3, 3) and J ((hi-lo),) receive each vertex's frame and base-set index."""
+    S = base.shape[1]
+    n_sets = base.shape[0]
+    for b in range(hi - lo):
+        v = lo + b
+        nx, ny, nz = N[v, 0], N[v, 1], N[v, 2]
+        j = vertex_set_into(seed, v, nx, ny, nz, n_sets, R[b])
+        J[b] = j
+        ox = P[v, 0] + eps[v] * nx
+        oy = P[v, 1] + eps[v] * ny
+        oz = P[v, 2] + eps[v] * nz
+        for k in range(S):
+            r = b * S + k
+            lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
+            O[r, 0] = ox
+            O[r, 1] = oy
+            O[r, 2] = oz
+            D[r, 0] = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
+            D[r, 1] = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
+            D[r, 2] = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+
+
+@jit
+def _project_kernel(free, base, J, R, closed, control, order, scale, out):
+    """SH projection of each vertex's samples (B = out.shape[0] vertices, S each).
+
+    Integrates the minority set: with few blocked rays, out = closed - scale * sum over
+    blocked y(w) (a control variate: exact when nothing is blocked); otherwise out =
+    scale * sum over free y(w) (exactly zero when everything is blocked). Directions
+    w = R[b] base[J[b], k] are rebuilt in float64. ``control`` False forces the plain
+    free-ray sum (used to measure the quadrature error alone).
+    """
+    S = base.shape[1]
+    C = order * order
+    y = np.empty(C)
+    for b in range(out.shape[0]):
+        n_blocked = 0
+        for k in range(S):
+            if not free[b * S + k]:
+                n_blocked += 1
+        use_blocked = control and 2 * n_blocked <= S
+        sign = -scale if use_blocked else scale
+        for i in range(C):
+            out[b, i] = closed[b, i] if use_blocked else 0.0
+        j = J[b]
+        for k in range(S):
+            if free[b * S + k] == use_blocked:
+                continue
+            lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
+            x = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
+            yy = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
+            z = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+            eval_into(x, yy, z, order, y)
+            for i in range(C):
+                out[b, i] += sign * y[i]
+
+
+@jit
+def _hit_rows_kernel(prim, u, v, D, faces, fnormal, two_sided, S, indptr, cols, vals):
+    """Rows of the bounce operator for the B = len(indptr) - 1 vertices of a chunk.
+
+    For each hit that may gather (front face, or back of a double-sided face) the
+    three vertices of the hit triangle get weight bary / S; equal columns are merged.
+    Writes indptr (B+1,) and the first indptr[B] entries of cols/vals; returns nnz.
+    """
+    B = indptr.shape[0] - 1
+    c = np.empty(3 * S, dtype=np.int64)
+    w = np.empty(3 * S)
+    nnz = 0
+    indptr[0] = 0
+    inv_s = 1.0 / S
+    for b in range(B):
+        m = 0
+        for k in range(S):
+            r = b * S + k
+            p = prim[r]
+            if p < 0:
+                continue
+            facing = (D[r, 0] * fnormal[p, 0] + D[r, 1] * fnormal[p, 1]
+                      + D[r, 2] * fnormal[p, 2])
+            if facing >= 0.0 and not two_sided[p]:
+                continue  # back of a single-sided face: reflects nothing, still blocks
+            bu = np.float64(u[r])
+            bv = np.float64(v[r])
+            b0 = 1.0 - bu - bv
+            c[m] = faces[p, 0]
+            w[m] = b0 * inv_s
+            c[m + 1] = faces[p, 1]
+            w[m + 1] = bu * inv_s
+            c[m + 2] = faces[p, 2]
+            w[m + 2] = bv * inv_s
+            m += 3
+        if m > 0:
+            o = np.argsort(c[:m], kind="mergesort")
+            last = -1
+            for q in range(m):
+                col = c[o[q]]
+                if col != last:
+                    cols[nnz] = col
+                    vals[nnz] = w[o[q]]
+                    nnz += 1
+                    last = col
+                else:
+                    vals[nnz - 1] += w[o[q]]
+        indptr[b + 1] = nnz
+    return nnz
+
+
+@pjit
+def _apply_kernel(indptr, indices, data, x, out):
+    """out = B x for the CSR operator B (V x V) and x (V, C); rows in parallel, each
+    summed in a fixed order, so the result does not depend on the thread count."""
+    C = x.shape[1]
+    for r in prange(out.shape[0]):
+        for i in range(C):
+            out[r, i] = 0.0
+        for e in range(indptr[r], indptr[r + 1]):
+            j = indices[e]
+            wt = np.float64(data[e])
+            for i in range(C):
+                out[r, i] += wt * x[j, i]
+
+
+# ------------------------------------------------------------------- validation
+
+
+def _positive_int(value, name):
+    try:
+        v = int(value)
+    except (TypeError, ValueError):
+        raise PrtError(f"{name} must be a positive integer, got {value!r}") from None
+    if v != value or v < 1:
+        raise PrtError(f"{name} must be a positive integer, got {value!r}")
+    return v
+
+
+def check_settings(order, mode, samples, bounces, tolerance, seed):
+    """Validate transfer settings; returns them normalised (PrtError on nonsense)."""
+    order = sh.check_order(order)
+    if mode not in MODES:
+        raise PrtError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    samples = _positive_int(samples, "samples")
+    try:
+        b = int(bounces)
+    except (TypeError, ValueError):
+        b = -1
+    if b != bounces or b < 0:
+        raise PrtError(f"bounces must be a non-negative integer, got {bounces!r}")
+    if tolerance is not None:
+        try:
+            tol = float(tolerance)
+        except (TypeError, ValueError):
+            tol = float("nan")
+        if not (tol > 0.0 and math.isfinite(tol)):
+            raise PrtError(f"tolerance must be a positive number, got {tolerance!r}")
+        tolerance = tol
+    return order, mode, samples, b, tolerance, check_seed(seed)
+
+
+def _mesh_arrays(mesh):
+    """Validated float64/int arrays of a SceneMesh-like object."""
+    P = np.ascontiguousarray(mesh.positions, dtype=np.float64)
+    N = np.ascontiguousarray(mesh.normals, dtype=np.float64)
+    F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    A = np.ascontiguousarray(mesh.albedo, dtype=np.float64)
+    two = np.ascontiguousarray(getattr(mesh, "double_sided", np.zeros(F.shape[0], bool)),
+                               dtype=np.bool_)
+    V = P.shape[0]
+    if P.ndim != 2 or P.shape[1] != 3 or V == 0:
+        raise PrtError(f"mesh positions must have shape (V, 3), V > 0, got {P.shape}")
+    if N.shape != P.shape or A.shape != P.shape:
+        raise PrtError(f"mesh normals {N.shape} and albedo {A.shape} must match positions "
+                       f"{P.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0 or two.shape != (F.shape[0],):
+        raise PrtError(f"mesh faces must be (F, 3), F > 0, with one double-sided flag each; "
+                       f"got {F.shape} and {two.shape}")
+    for name, a in (("positions", P), ("normals", N), ("albedo", A)):
+        if not np.all(np.isfinite(a)):
+            raise PrtError(f"mesh {name} contain NaN/Inf")
+    if np.max(np.abs(np.linalg.norm(N, axis=1) - 1.0)) > 1e-6:
+        raise PrtError("mesh normals must be unit vectors")
+    if F.min() < 0 or F.max() >= V:
+        raise PrtError(f"mesh face indices must be in [0, {V})")
+    return P, N, F, A, two
+
+
+def ray_offsets(positions):
+    """Per-vertex origin offset eps (V,) in world units (see :mod:`prt.constants`)."""
+    P = np.asarray(positions, dtype=np.float64)
+    floor = RAY_OFFSET_FLOOR_ULPS * FLOAT32_EPS * np.max(np.abs(P), axis=1)
+    return np.maximum(RAY_OFFSET_FACTOR * diagonal(P), floor)
+
+
+def unshadowed(normals, order):
+    """Closed-form unshadowed transfer lambda_l y_lm(n), (V, C) float64."""
+    from prt import zonal
+
+    order = sh.check_order(order)
+    return zonal.directional(zonal.clamped_cosine(order), np.asarray(normals, np.float64))
+
+
+class _Sampler:
+    """The base direction sets for one (samples, order) and the per-chunk kernels."""
+
+    def __init__(self, samples, order):
+        self.samples = samples
+        self.order = order
+        self.base = base_sets(samples, N_BASE_SETS)
+
+    def rays(self, P, N, eps, lo, hi, seed):
+        B, S = hi - lo, self.samples
+        O = np.empty((B * S, 3), dtype=np.float32)
+        D = np.empty((B * S, 3), dtype=np.float32)
+        R = np.empty((B, 3, 3))
+        J = np.empty(B, dtype=np.int64)
+        _rays_kernel(P, N, eps, lo, hi, self.base, seed, O, D, R, J)
+        return O, D, R, J
+
+    def project(self, free, R, J, normals):
+        """(B, C) transfer of B vertices with unit ``normals`` (B, 3) from ``free``."""
+        closed = unshadowed(normals, self.order)
+        out = np.empty((R.shape[0], self.order * self.order))
+        _project_kernel(free, self.base, J, R, closed, True, self.order,
+                        math.pi / self.samples, out)
+        return out
+
+
+def unshadowed_mc(normals, order, samples, seed=0):
+    """Monte Carlo unshadowed transfer with the precompute's own directions, (V, C).
+
+    The same sampler and projection as the shadowed mode with every ray unblocked:
+    comparing it with :func:`unshadowed` measures the quadrature error alone.
+    """
+    N = np.ascontiguousarray(normals, dtype=np.float64)
+    if N.ndim != 2 or N.shape[1] != 3:
+        raise PrtError(f"normals must have shape (V, 3), got {N.shape}")
+    order, _, samples, _, _, seed = check_settings(order, "unshadowed", samples, 0, None, seed)
+    smp = _Sampler(samples, order)
+    V = N.shape[0]
+    _, _, R, J = smp.rays(np.zeros_like(N), N, np.zeros(V), 0, V, seed)
+    # every ray free, no control variate: the plain estimate (pi/S) sum y(w)
+    out = np.empty((V, order * order))
+    _project_kernel(np.ones(V * samples, dtype=np.bool_), smp.base, J, R,
+                    np.zeros((V, order * order)), False, order, math.pi / samples, out)
+    return out
+
+
+def vertex_rays(mesh, lo, hi, samples, seed=0):
+    """The exact float32 rays the precompute casts for vertices lo..hi-1.
+
+    Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major. Used by the
+    benchmark to time raw Embree on the same rays.
+    """
+    P, N, _, _, _ = _mesh_arrays(mesh)
+    smp = _Sampler(_positive_int(samples, "samples"), 1)
+    O, D, _, _ = smp.rays(P, N, ray_offsets(P), int(lo), int(hi), check_seed(seed))
+    return O, D
+
+
+# ------------------------------------------------------------------- checkpoints
+
+
+class _Checkpoint:
+    """A folder of finished chunks, valid only for one exact job (its key)."""
+
+    def __init__(self, folder, key, resume):
+        self.folder = Path(folder)
+        self.key = key
+        manifest = self.folder / "manifest.json"
+        ok = False
+        if resume and manifest.is_file():
+            try:
+                ok = json.loads(manifest.read_text()) == key
+            except (OSError, ValueError):
+                ok = False
+            if not ok:
+                log.warning("checkpoint %s is for another job; starting over", self.folder)
+        if not ok:
+            self.clear()
+            self.folder.mkdir(parents=True, exist_ok=True)
+            atomic.write_text(manifest, json.dumps(key, sort_keys=True))
+
+    def _file(self, i):
+        return self.folder / f"chunk_{i:06d}.npz"
+
+    def load(self, i):
+        f = self._file(i)
+        if not f.is_file():
+            return None
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except Exception:  # a damaged chunk is recomputed, never trusted
+            return None
+
+    def save(self, i, arrays):
+        with atomic.atomic_path(self._file(i)) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+
+    def clear(self):
+        if self.folder.is_dir():
+            for f in self.folder.glob("chunk_*.npz"):
+                f.unlink()
+            for f in self.folder.glob("manifest.json"):
+                f.unlink()
+            try:
+                self.folder.rmdir()
+            except OSError:
+                pass  # someone else's files are in there: leave them
+
+    @staticmethod
+    def job_key(P, N, F, A, two, order, mode, samples, seed, chunk):
+        h = hashlib.sha256()
+        for a in (P, N, F, A, two):
+            h.update(str(a.shape).encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        return {"prt_version": prt.__version__, "mesh": h.hexdigest(), "order": order,
+                "mode": mode, "samples": samples, "seed": seed, "chunk": chunk,
+                "n_sets": N_BASE_SETS}
+
+
+# --------------------------------------------------------------------- compute
+
+
+def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=None, seed=0,
+            threads=None, checkpoint=None, resume=False, progress=None, chunk_rays=None):
+    """Transfer vectors of every vertex of a scene mesh.
+
+    Parameters
+    ----------
+    mesh : SceneMesh (prt.scene) or any object with ``positions`` (V, 3), ``normals``
+        (V, 3) unit, ``faces`` (F, 3), ``albedo`` (V, 3) linear RGB and
+        ``double_sided`` (F,) bool, all in world space.
+    order : int, SH order n (C = n**2 coefficients)
+    mode : "unshadowed" | "shadowed" | "interreflected"
+    samples : int, rays per vertex (ignored by unshadowed, which is exact)
+    bounces : int >= 0, interreflection bounces (when ``tolerance`` is None)
+    tolerance : float, optional: instead of a fixed count, bounce until a bounce adds at
+        most ``tolerance`` times the largest accumulated coefficient (per channel)
+    seed : int >= 0
+    threads : int, optional, worker threads (default: all CPUs)
+    checkpoint : path, optional, a folder for per-chunk checkpoints (removed on success)
+    resume : bool, reuse the finished chunks of an interrupted identical job
+    progress : callable(rays_done_now), optional, called in the calling thread after
+        each chunk; it may raise (e.g. KeyboardInterrupt) to stop the run
+    chunk_rays : int, optional, rays per chunk (default :data:`CHUNK_RAYS`)
+
+    Returns
+    -------
+    TransferResult
+    """
+    order, mode, samples, bounces, tolerance, seed = check_settings(
+        order, mode, samples, bounces, tolerance, seed)
+    P, N, F, A, two = _mesh_arrays(mesh)
+    if mode == "unshadowed":
+        t0 = time.perf_counter()
+        T = unshadowed(N, order)
+        return TransferResult(T.astype(np.float32), order, mode, samples, 0, seed, 0,
+                              time.perf_counter() - t0)
+    from prt.raycast import RayScene, default_threads
+
+    threads = default_threads() if threads is None else _positive_int(threads, "threads")
+    # At least 16 chunks so every thread of a small job has work to the end; the size
+    # depends only on the job (never on the thread count), as the checkpoint key needs.
+    per_chunk = max(1, min((chunk_rays or CHUNK_RAYS) // samples, -(-P.shape[0] // 16)))
+    V = P.shape[0]
+    bounds = [(lo, min(V, lo + per_chunk)) for lo in range(0, V, per_chunk)]
+    ckpt = None
+    if checkpoint is not None:
+        key = _Checkpoint.job_key(P, N, F, A, two, order, mode, samples, seed, per_chunk)
+        ckpt = _Checkpoint(checkpoint, key, resume)
+
+    t0 = time.perf_counter()
+    smp = _Sampler(samples, order)
+    eps = ray_offsets(P)
+    scene = RayScene(P, F, threads=1)
+    interreflect = mode == "interreflected"
+    fnormal = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    C = order * order
+
+    def work(i):
+        lo, hi = bounds[i]
+        O, D, R, J = smp.rays(P, N, eps, lo, hi, seed)
+        if interreflect:
+            hits = scene.intersect(O, D, parallel=False)
+            free = hits.prim < 0
+            Tc = smp.project(free, R, J, N[lo:hi])
+            indptr = np.empty(hi - lo + 1, dtype=np.int64)
+            cols = np.empty(3 * int(np.count_nonzero(~free)), dtype=np.int64)
+            vals = np.empty(cols.shape[0])
+            nnz = _hit_rows_kernel(hits.prim, hits.u, hits.v, D, F, fnormal, two, samples,
+                                   indptr, cols, vals)
+            res = {"T": Tc, "indptr": indptr, "indices": cols[:nnz].astype(np.int32),
+                   "data": vals[:nnz].astype(np.float32)}
+        else:
+            free = ~scene.occluded(O, D, parallel=False)
+            res = {"T": smp.project(free, R, J, N[lo:hi])}
+        if ckpt is not None:
+            ckpt.save(i, res)
+        return res
+
+    T0 = np.empty((V, C))
+    rows = [None] * len(bounds) if interreflect else None
+    todo = []
+    for i in range(len(bounds)):
+        got = ckpt.load(i) if ckpt is not None else None
+        if got is None:
+            todo.append(i)
+            continue
+        _store(i, got, bounds, T0, rows)
+        if progress is not None:
+            progress((bounds[i][1] - bounds[i][0]) * samples)
+    if todo:
+        pool = ThreadPoolExecutor(threads, thread_name_prefix="prt-transfer")
+        try:
+            pending = {}
+            it = iter(todo)
+            for i in it:  # a bounded window keeps memory flat however many chunks
+                pending[pool.submit(work, i)] = i
+                if len(pending) >= 2 * threads:
+                    break
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = pending.pop(fut)
+                    _store(i, fut.result(), bounds, T0, rows)
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        pending[pool.submit(work, nxt)] = nxt
+                    if progress is not None:
+                        progress((bounds[i][1] - bounds[i][0]) * samples)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    if not interreflect:
+        coeffs = T0.astype(np.float32)
+        applied = 0
+    else:
+        indptr, indices, data = _assemble(rows, bounds)
+        coeffs, applied = _bounce(T0, A, indptr, indices, data, bounces, tolerance)
+    seconds = time.perf_counter() - t0
+    if ckpt is not None:
+        ckpt.clear()
+    rays = sum((bounds[i][1] - bounds[i][0]) * samples for i in todo)
+    return TransferResult(coeffs, order, mode, samples, applied, seed, rays, seconds)
+
+
+def _store(i, res, bounds, T0, rows):
+    lo, hi = bounds[i]
+    T0[lo:hi] = res["T"]
+    if rows is not None:
+        rows[i] = (res["indptr"], res["indices"], res["data"])
+
+
+def _assemble(rows, bounds):
+    """Concatenate per-chunk CSR rows into one (V x V) operator."""
+    nnz = sum(r[1].shape[0] for r in rows)
+    V = bounds[-1][1]
+    indptr = np.empty(V + 1, dtype=np.int64)
+    indices = np.empty(nnz, dtype=np.int32)
+    data = np.empty(nnz, dtype=np.float32)
+    at = 0
+    indptr[0] = 0
+    for (lo, hi), (ip, ix, dt) in zip(bounds, rows, strict=True):
+        n = ix.shape[0]
+        indptr[lo + 1:hi + 1] = at + ip[1:]
+        indices[at:at + n] = ix
+        data[at:at + n] = dt
+        at += n
+    return indptr, indices, data
+
+
+def _bounce(T0, albedo, indptr, indices, data, bounces, tolerance):
+    """Sum of bounces per channel: (V, C, 3) float32 and the bounces applied."""
+    V, C = T0.shape
+    out = np.empty((V, C, 3), dtype=np.float32)
+    applied = 0
+    nxt = np.empty_like(T0)
+    for c in range(3):
+        total = T0.copy()
+        cur = T0.copy()
+        rho = albedo[:, c:c + 1]
+        b = 0
+        while True:
+            if tolerance is None and b >= bounces:
+                break
+            _apply_kernel(indptr, indices, data, rho * cur, nxt)
+            cur, nxt = nxt, cur
+            total += cur
+            b += 1
+            if tolerance is not None:
+                if np.max(np.abs(cur)) <= tolerance * max(np.max(np.abs(total)), 1e-300):
+                    break
+                if b >= MAX_BOUNCES:
+                    log.warning("interreflection did not reach tolerance %g in %d bounces",
+                                tolerance, MAX_BOUNCES)
+                    break
+        out[:, :, c] = total
+        applied = max(applied, b)
+    return out, applied
+

@@ -1,0 +1,202 @@
+"""The versioned, self-describing transfer file (``.npz``) that ``prt precompute`` writes.
+
+Contents (docs/ARCHITECTURE.md, "Transfer file"): ``format_version``, ``prt_version``,
+``convention`` (:data:`prt.CONVENTION`), ``coeffs`` ((V, C) or (V, C, 3) float32 or
+float16), ``positions`` (V, 3) float64, ``normals`` (V, 3) float32, ``faces`` (F, 3) int32,
+``albedo`` (V, 3) float32, ``object_id`` (V,) int32, ``order``, ``mode``, ``samples``,
+``bounces``, ``seed``, ``scene_hash``; also ``double_sided`` (F,) bool and
+``object_names`` (K,) str. Every entry is a plain ``.npy`` member (no pickles), readable
+by ``numpy.load``.
+
+The file is written atomically and byte-reproducibly (members in a fixed order, fixed
+zip timestamps), so the same inputs give the same bytes. :func:`load` refuses a file
+whose format version, convention or scene hash differs from what the caller expects,
+saying which.
+"""
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import prt
+from prt import atomic
+from prt.errors import PrtError
+
+#: Bump when the layout or meaning of any entry changes.
+FORMAT_VERSION = 1
+
+_SCALARS = ("format_version", "prt_version", "convention", "order", "mode", "samples",
+            "bounces", "seed", "scene_hash")
+_ARRAYS = ("coeffs", "positions", "normals", "faces", "albedo", "object_id",
+           "double_sided", "object_names")
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # the zip epoch: no wall-clock time in the bytes
+
+
+@dataclass
+class TransferData:
+    """Everything a renderer needs from a precompute.
+
+    Attributes
+    ----------
+    coeffs : (V, C) or (V, C, 3) float32 (float16 on request); C = order**2, ordered
+        l*(l+1)+m; per linear RGB channel when interreflected. Transfer of incident
+        radiance (no albedo): L_o = (rho / pi) sum_i T_i L_i.
+    positions : (V, 3) float64, world units
+    normals : (V, 3) float32, unit
+    faces : (F, 3) int32
+    albedo : (V, 3) float32, linear RGB
+    object_id : (V,) int32, index into ``object_names``
+    double_sided : (F,) bool
+    object_names : list of str
+    order, samples, bounces, seed : int
+    mode : str, "unshadowed" | "shadowed" | "interreflected"
+    scene_hash : str, sha256 hex of the scene and mesh files
+    prt_version, convention : str, as written (default: this prt)
+    format_version : int
+    """
+
+    coeffs: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    albedo: np.ndarray
+    object_id: np.ndarray
+    double_sided: np.ndarray
+    object_names: list
+    order: int
+    mode: str
+    samples: int
+    bounces: int
+    seed: int
+    scene_hash: str
+    prt_version: str = prt.__version__
+    convention: str = prt.CONVENTION
+    format_version: int = FORMAT_VERSION
+
+    def __post_init__(self):
+        self.coeffs = np.asarray(self.coeffs)
+        if self.coeffs.dtype not in (np.float32, np.float16):
+            self.coeffs = self.coeffs.astype(np.float32)
+        self.positions = np.asarray(self.positions, dtype=np.float64)
+        self.normals = np.asarray(self.normals, dtype=np.float32)
+        self.faces = np.asarray(self.faces, dtype=np.int32)
+        self.albedo = np.asarray(self.albedo, dtype=np.float32)
+        self.object_id = np.asarray(self.object_id, dtype=np.int32)
+        self.double_sided = np.asarray(self.double_sided, dtype=bool)
+        self.object_names = [str(n) for n in self.object_names]
+        _check(self, "transfer data")
+
+
+def _check(d, where):
+    V = d.positions.shape[0]
+    C = int(d.order) ** 2
+    want = (V, C) if d.mode != "interreflected" else (V, C, 3)
+    problems = []
+    if d.positions.ndim != 2 or d.positions.shape[1] != 3:
+        problems.append(f"positions {d.positions.shape}")
+    if d.coeffs.shape != want:
+        problems.append(f"coeffs {d.coeffs.shape} (expected {want} for order {d.order}, "
+                        f"mode {d.mode})")
+    for name in ("normals", "albedo"):
+        if getattr(d, name).shape != (V, 3):
+            problems.append(f"{name} {getattr(d, name).shape}")
+    if d.object_id.shape != (V,):
+        problems.append(f"object_id {d.object_id.shape}")
+    if d.faces.ndim != 2 or d.faces.shape[1] != 3:
+        problems.append(f"faces {d.faces.shape}")
+    elif d.faces.size and (d.faces.min() < 0 or d.faces.max() >= V):
+        problems.append("face indices out of range")
+    if d.double_sided.shape != (d.faces.shape[0],):
+        problems.append(f"double_sided {d.double_sided.shape}")
+    if problems:
+        raise PrtError(f"{where}: inconsistent shapes: {'; '.join(problems)}")
+
+
+def save(path, data: TransferData) -> None:
+    """Write ``data`` to ``path`` (.npz) atomically and byte-reproducibly."""
+    if not isinstance(data, TransferData):
+        raise PrtError(f"save needs a TransferData, got {type(data).__name__}")
+    members = {
+        "format_version": np.int64(data.format_version),
+        "prt_version": np.str_(data.prt_version),
+        "convention": np.str_(data.convention),
+        "order": np.int64(data.order),
+        "mode": np.str_(data.mode),
+        "samples": np.int64(data.samples),
+        "bounces": np.int64(data.bounces),
+        "seed": np.int64(data.seed),
+        "scene_hash": np.str_(data.scene_hash),
+        "coeffs": data.coeffs,
+        "positions": data.positions,
+        "normals": data.normals,
+        "faces": data.faces,
+        "albedo": data.albedo,
+        "object_id": data.object_id,
+        "double_sided": data.double_sided,
+        "object_names": np.array(data.object_names, dtype=np.str_).reshape(-1),
+    }
+    with atomic.atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
+            for name, arr in members.items():
+                info = zipfile.ZipInfo(name + ".npy", date_time=_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_STORED
+                info.external_attr = 0o644 << 16
+                with zf.open(info, "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
+
+
+def load(path, scene_hash=None) -> TransferData:
+    """Read a transfer file.
+
+    Parameters
+    ----------
+    path : str or Path
+    scene_hash : str, optional; when given the file must have been computed from a
+        scene with this hash (:attr:`prt.scene.Scene.hash`)
+
+    Raises
+    ------
+    PrtError
+        Missing or corrupt file, a format version or convention this prt does not
+        read, or a scene hash mismatch (the message says which).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise PrtError(f"transfer file {str(path)!r} not found")
+    try:
+        # our own handle: numpy leaks its file when the zip directory is unreadable
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+            files = set(z.files)
+            if "format_version" not in files:
+                raise PrtError(f"{path}: not a prt transfer file (no format_version)")
+            version = int(z["format_version"])
+            if version != FORMAT_VERSION:
+                raise PrtError(f"{path}: transfer format version {version}, but this prt "
+                               f"reads version {FORMAT_VERSION}: re-run prt precompute")
+            missing = [k for k in _SCALARS + _ARRAYS if k not in files]
+            if missing:
+                raise PrtError(f"{path}: transfer file lacks {', '.join(missing)}")
+            convention = str(z["convention"])
+            if convention != prt.CONVENTION:
+                raise PrtError(f"{path}: convention {convention!r} differs from this prt's "
+                               f"{prt.CONVENTION!r}: re-run prt precompute")
+            file_hash = str(z["scene_hash"])
+            if scene_hash is not None and file_hash != scene_hash:
+                raise PrtError(f"{path}: scene hash {file_hash[:12]}... does not match the "
+                               f"scene's {scene_hash[:12]}... (the scene or a mesh changed "
+                               "since the precompute): re-run prt precompute")
+            return TransferData(
+                coeffs=z["coeffs"], positions=z["positions"], normals=z["normals"],
+                faces=z["faces"], albedo=z["albedo"], object_id=z["object_id"],
+                double_sided=z["double_sided"], object_names=list(z["object_names"]),
+                order=int(z["order"]), mode=str(z["mode"]), samples=int(z["samples"]),
+                bounces=int(z["bounces"]), seed=int(z["seed"]), scene_hash=file_hash,
+                prt_version=str(z["prt_version"]), convention=convention,
+                format_version=version)
+    except PrtError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PrtError(f"{path}: corrupt or unreadable transfer file: {msg}") from None

@@ -1,0 +1,187 @@
+"""Visibility buffer: which triangle each camera sample sees, and where on it.
+
+Built once per camera from Embree primary rays (``prt.raycast.RayScene.intersect``) and
+reused for every relit frame, so a frame costs no ray tracing. Each pixel carries ``spp``
+samples (``prt.camera.Camera.rays``: a k x k stratified grid when spp = k*k), each with a
+triangle id (-1 = background) and the barycentrics (u, v) of the face's vertices 1 and 2
+(vertex 0 has weight 1 - u - v), as in the ``prt.raycast`` contract.
+
+A frame resolves the buffer with one numba kernel: per-vertex radiance (the output of
+``prt.shade.shade``) is interpolated barycentrically at each sample (Gouraud shading of
+the per-vertex PRT solution), the samples of a pixel are averaged with equal weights (a
+box filter over the pixel), and the background is blended in by coverage:
+
+    pixel = (1/spp) sum_{hit s} L(s) + (1 - alpha) B(pixel),   alpha = hits / spp.
+
+The surface term is the box-filtered radiance of the covered part of the pixel, so edges
+are antialiased; the background B is taken at the pixel centre.
+
+Arrays: prim, u, v (H, W, spp); alpha (H, W) float32; images (H, W, 3) float32, row 0 at
+the top.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import prange
+
+from prt._jit import pjit
+from prt.errors import PrtError
+
+__all__ = ["VisibilityBuffer", "DEFAULT_SPP"]
+
+#: Samples per pixel by default: a 2 x 2 stratified grid.
+DEFAULT_SPP = 4
+
+
+@pjit
+def _resolve_kernel(prim, bu, bv, faces, values, background, out):
+    """Interpolate vertex ``values`` (V, 3) at every sample, box-filter, composite.
+
+    background is (H, W, 3) or (1, 1, 3) (a flat colour), weighted by the missed
+    fraction of each pixel's samples.
+    """
+    H, W, S = prim.shape
+    step = 0 if background.shape[0] == 1 else 1  # a flat colour repeats pixel (0, 0)
+    inv = 1.0 / S
+    for i in prange(H):
+        for j in range(W):
+            r = 0.0
+            g = 0.0
+            b = 0.0
+            miss = 0
+            for s in range(S):
+                f = prim[i, j, s]
+                if f < 0:
+                    miss += 1
+                    continue
+                w1 = np.float64(bu[i, j, s])
+                w2 = np.float64(bv[i, j, s])
+                w0 = 1.0 - w1 - w2
+                a = faces[f, 0]
+                c = faces[f, 1]
+                d = faces[f, 2]
+                r += w0 * values[a, 0] + w1 * values[c, 0] + w2 * values[d, 0]
+                g += w0 * values[a, 1] + w1 * values[c, 1] + w2 * values[d, 1]
+                b += w0 * values[a, 2] + w1 * values[c, 2] + w2 * values[d, 2]
+            bi = i * step
+            bj = j * step
+            m = miss * inv
+            out[i, j, 0] = r * inv + m * background[bi, bj, 0]
+            out[i, j, 1] = g * inv + m * background[bi, bj, 1]
+            out[i, j, 2] = b * inv + m * background[bi, bj, 2]
+
+
+@dataclass(frozen=True, eq=False)
+class VisibilityBuffer:
+    """Per-sample primary hits of one camera.
+
+    Attributes
+    ----------
+    prim : (H, W, spp) int32, face index, -1 where the sample sees the background
+    u, v : (H, W, spp) float32, barycentrics of face vertices 1 and 2
+    n_faces : int, number of faces the ids refer to
+    directions : (H, W, 3) float64, unit view direction through each pixel centre
+        (world frame), for the background
+    """
+
+    prim: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    n_faces: int
+    directions: np.ndarray
+
+    def __post_init__(self):
+        p = self.prim
+        if p.ndim != 3 or p.dtype != np.int32 or 0 in p.shape:
+            raise PrtError(f"visibility buffer prim must be (H, W, spp) int32, got "
+                           f"{p.dtype} {p.shape}")
+        for name in ("u", "v"):
+            a = getattr(self, name)
+            if a.shape != p.shape or a.dtype != np.float32:
+                raise PrtError(f"visibility buffer {name} must be {p.shape} float32")
+        if self.directions.shape != p.shape[:2] + (3,):
+            raise PrtError(f"visibility buffer directions must be {p.shape[:2] + (3,)}")
+        if p.max() >= self.n_faces or p.min() < -1:
+            raise PrtError(f"visibility buffer face ids must be in [-1, {self.n_faces})")
+        for name in ("prim", "u", "v", "directions"):
+            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name)))
+        alpha = np.count_nonzero(p >= 0, axis=2).astype(np.float32) / p.shape[2]
+        object.__setattr__(self, "alpha", alpha)
+
+    @property
+    def shape(self):
+        """(H, W) of the image."""
+        return self.prim.shape[:2]
+
+    @property
+    def spp(self):
+        return self.prim.shape[2]
+
+    @classmethod
+    def trace(cls, camera, scene, spp=DEFAULT_SPP, seed=0):
+        """Trace ``spp`` primary rays per pixel of ``camera`` against ``scene``.
+
+        Parameters
+        ----------
+        camera : prt.camera.Camera
+        scene : prt.raycast.RayScene
+        spp : int, samples per pixel (a perfect square gives a stratified grid)
+        seed : int, for jittered sample positions when spp is not a square
+
+        Returns
+        -------
+        VisibilityBuffer of shape (camera.height, camera.width, spp).
+        """
+        spp = int(spp)
+        if spp < 1 or spp > 256:
+            raise PrtError(f"samples per pixel must be in [1, 256], got {spp}")
+        H, W = camera.height, camera.width
+        origins, dirs = camera.rays(spp, seed)
+        hits = scene.intersect(origins, dirs)
+        shape = (H, W, spp)
+        _, centre = camera.rays(1)
+        return cls(hits.prim.reshape(shape), hits.u.reshape(shape), hits.v.reshape(shape),
+                   scene.n_faces, centre.reshape(H, W, 3))
+
+    def resolve(self, faces, values, background=(0.0, 0.0, 0.0), out=None):
+        """One image from per-vertex values: interpolate, box-filter, composite.
+
+        Parameters
+        ----------
+        faces : (F, 3) int32 ndarray, C-contiguous, the faces the buffer was traced with
+        values : (V, 3) float32 ndarray, per-vertex linear radiance (``prt.shade.shade``)
+        background : (H, W, 3) array or (3,) flat colour, linear radiance seen where
+            samples miss
+        out : (H, W, 3) float32 ndarray, optional, reused across frames
+
+        Returns
+        -------
+        (H, W, 3) float32 linear radiance.
+        """
+        H, W = self.shape
+        if (not isinstance(faces, np.ndarray) or faces.dtype != np.int32 or faces.ndim != 2
+                or faces.shape != (self.n_faces, 3) or not faces.flags.c_contiguous):
+            raise PrtError(f"faces must be a C-contiguous ({self.n_faces}, 3) int32 array "
+                           "matching the visibility buffer")
+        if (not isinstance(values, np.ndarray) or values.dtype != np.float32
+                or values.ndim != 2 or values.shape[1] != 3 or not values.flags.c_contiguous):
+            raise PrtError("vertex values must be a C-contiguous (V, 3) float32 array")
+        # Face indices are range-checked here, once per call, so the kernel may index freely.
+        if faces.size and (faces.min() < 0 or faces.max() >= values.shape[0]):
+            raise PrtError(f"faces index vertices outside [0, {values.shape[0]})")
+        bg = np.asarray(background, dtype=np.float32)
+        if bg.shape == (3,):
+            bg = bg.reshape(1, 1, 3)
+        if bg.shape not in ((1, 1, 3), (H, W, 3)):
+            raise PrtError(f"background must be a (3,) colour or an ({H}, {W}, 3) image, "
+                           f"got shape {bg.shape}")
+        if not np.all(np.isfinite(bg)):
+            raise PrtError("background contains NaN or Inf")
+        bg = np.ascontiguousarray(bg)
+        if out is None:
+            out = np.empty((H, W, 3), np.float32)
+        elif out.shape != (H, W, 3) or out.dtype != np.float32 or not out.flags.c_contiguous:
+            raise PrtError(f"out must be a C-contiguous ({H}, {W}, 3) float32 array")
+        _resolve_kernel(self.prim, self.u, self.v, faces, values, bg, out)
+        return out

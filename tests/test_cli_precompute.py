@@ -1,0 +1,154 @@
+"""``prt precompute`` end to end: output file, summary line, overrides, determinism,
+--resume after an interruption, and one-line errors with exit code 1."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from prt import scene as scenemod
+from prt import transfer, transferfile
+from prt.cli import main
+from prt.cli.precompute import checkpoint_folder
+
+SCENE = """\
+[transfer]
+order = 3
+mode = "shadowed"
+samples = 16
+seed = 3
+
+[[object]]
+name = "ball"
+mesh = "ball.ply"
+translate = [0.0, 1.0, 0.0]
+albedo = [0.6, 0.6, 0.6]
+
+[ground]
+size = [4.0, 4.0]
+resolution = 6
+"""
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    trimesh.creation.icosphere(2).export(tmp_path / "ball.ply")
+    p = tmp_path / "scene.toml"
+    p.write_text(SCENE)
+    return p
+
+
+def test_precompute_writes_a_loadable_file_and_a_summary(scene_file, tmp_path, capsys):
+    out = tmp_path / "out" / "t.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out)]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    sc = scenemod.load(scene_file)
+    d = transferfile.load(out, scene_hash=sc.hash)
+    V = d.positions.shape[0]
+    assert summary.startswith(f"prt precompute: {V} vertices, {V * 16} rays, ")
+    assert "M rays/s" in summary
+    assert d.coeffs.shape == (V, 9) and d.mode == "shadowed" and d.samples == 16
+    assert d.object_names == ["ball", "ground"]
+    # the file holds exactly what the library computes for the scene
+    ref = transfer.compute(sc.build(), order=3, mode="shadowed", samples=16, seed=3)
+    assert d.coeffs.tobytes() == ref.coeffs.tobytes()
+    assert not checkpoint_folder(out).exists()
+
+
+def test_overrides_and_byte_identical_reruns(scene_file, tmp_path):
+    args = ["precompute", str(scene_file), "--mode", "interreflected", "--order", "2",
+            "--samples", "8", "--bounces", "1", "--seed", "5", "-q"]
+    assert main(args + ["-o", str(tmp_path / "a.npz")]) == 0
+    assert main(args + ["-o", str(tmp_path / "b.npz"), "--threads", "1"]) == 0
+    a = (tmp_path / "a.npz").read_bytes()
+    assert a == (tmp_path / "b.npz").read_bytes()
+    d = transferfile.load(tmp_path / "a.npz")
+    assert (d.order, d.mode, d.samples, d.bounces, d.seed) == (2, "interreflected", 8, 1, 5)
+    assert d.coeffs.shape[1:] == (4, 3)
+
+
+def test_resume_after_interruption_gives_the_same_bytes(scene_file, tmp_path, capsys):
+    fresh = tmp_path / "fresh.npz"
+    assert main(["precompute", str(scene_file), "-o", str(fresh), "-q"]) == 0
+    out = tmp_path / "resumed.npz"
+    # interrupt the identical job after two chunks (as Ctrl-C would), leaving the
+    # checkpoint the CLI looks for
+    sc = scenemod.load(scene_file)
+    calls = []
+
+    def interrupt(n):
+        calls.append(n)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        transfer.compute(sc.build(), order=3, mode="shadowed", samples=16, seed=3,
+                         checkpoint=checkpoint_folder(out), progress=interrupt)
+    assert any(checkpoint_folder(out).glob("chunk_*.npz"))
+    capsys.readouterr()
+    assert main(["precompute", str(scene_file), "-o", str(out), "--resume"]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    V = transferfile.load(out).positions.shape[0]
+    rays = int(summary.split(" vertices, ")[1].split(" rays")[0])
+    assert rays < V * 16  # finished chunks were not cast again
+    assert out.read_bytes() == fresh.read_bytes()
+    assert not checkpoint_folder(out).exists()
+
+
+def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeypatch, capsys):
+    real = transfer.compute
+
+    def interrupted(*a, **k):
+        k["progress"] = lambda n: (_ for _ in ()).throw(KeyboardInterrupt)
+        return real(*a, **k)
+
+    monkeypatch.setattr(transfer, "compute", interrupted)
+    out = tmp_path / "t.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "--resume" in err and not out.exists()
+    assert (checkpoint_folder(out) / "manifest.json").is_file()
+
+
+@pytest.mark.parametrize(("edit", "args", "match"), [
+    (None, ["--samples", "-3"], "samples must be a positive integer, got -3"),
+    (None, ["--order", "0"], "order"),
+    (("albedo", "albdeo"), [], "unknown key 'albdeo'"),
+    (("ball.ply", "missing.ply"), [], "missing.ply' not found"),
+    (("ball.ply", "corrupt.obj"), [], "corrupt|no triangles"),
+    (("ball.ply", "empty.obj"), [], "no triangles"),
+    (("ball.ply", "nan.obj"), [], "NaN"),
+    (("translate = [0.0, 1.0, 0.0]", "scale = [1.0, 0.0, 1.0]"), [], "non-zero"),
+    (("translate = [0.0, 1.0, 0.0]",
+      "matrix = [[1,0,0,0],[0,1,0,0],[0,2,0,0],[0,0,0,1]]"), [], "not invertible"),
+])
+def test_bad_input_is_one_line_exit_1(scene_file, tmp_path, capsys, edit, args, match):
+    (tmp_path / "corrupt.obj").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    (tmp_path / "empty.obj").write_text("")
+    (tmp_path / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 nan\nf 1 2 3\n")
+    if edit is not None:
+        scene_file.write_text(SCENE.replace(*edit))
+    code = main(["precompute", str(scene_file), "-o", str(tmp_path / "o.npz"), *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 1
+    assert err.startswith("prt: error: ") and "\n" not in err and "Traceback" not in err
+    import re
+    assert re.search(match, err), err
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_missing_scene_and_usage_errors(tmp_path, capsys):
+    assert main(["precompute", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o")]) == 1
+    assert "not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["precompute", "x.toml"])  # -o is required
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(["precompute", "x.toml", "-o", "o", "--bounces", "2", "--tolerance", "0.1"])
+    assert info.value.code == 2
+
+
+def test_float16_option(scene_file, tmp_path):
+    out = tmp_path / "h.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out), "--float16", "-q"]) == 0
+    d = transferfile.load(out)
+    assert d.coeffs.dtype == np.float16

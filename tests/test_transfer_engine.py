@@ -1,0 +1,147 @@
+"""prt.transfer's machinery: determinism (seed, threads, chunking), checkpoint/resume,
+the numba kernels against their Python versions, ray offsets, and bad input."""
+
+import numpy as np
+import pytest
+import trimesh
+from test_transfer import scene_mesh
+
+from prt import mesh as meshmod
+from prt import transfer
+from prt.errors import PrtError
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A sphere on a plane: self-shadowing, contact shadows and bounce hits."""
+    s = trimesh.creation.icosphere(2)
+    pv, pf = meshmod.ground_plane([0, 0, 0], [4, 4], 10)
+    return scene_mesh([(s.vertices + [0, 1, 0], s.faces, [0.8, 0.5, 0.2], False),
+                       (pv, pf, [0.7, 0.7, 0.7], False)])
+
+
+@pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
+def test_same_seed_same_bytes_whatever_threads_or_chunks(scene, mode):
+    kw = dict(order=3, mode=mode, samples=32, bounces=2, seed=9)
+    a = transfer.compute(scene, threads=2, **kw).coeffs
+    b = transfer.compute(scene, threads=1, **kw).coeffs
+    c = transfer.compute(scene, threads=2, chunk_rays=32 * 7, **kw).coeffs
+    assert a.tobytes() == b.tobytes() == c.tobytes()
+    d = transfer.compute(scene, threads=2, **{**kw, "seed": 10}).coeffs
+    assert not np.array_equal(a, d)
+    # different seeds differ only by sampling noise
+    assert np.max(np.abs(a - d)) < 0.5
+
+
+@pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
+def test_interrupted_run_resumes_to_identical_result(scene, mode, tmp_path):
+    kw = dict(order=3, mode=mode, samples=32, bounces=2, seed=4, chunk_rays=32 * 40)
+    full = transfer.compute(scene, **kw)
+    ck = tmp_path / "out.npz.partial"
+    calls = []
+
+    def stop_after_two(n):
+        calls.append(n)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        transfer.compute(scene, checkpoint=ck, progress=stop_after_two, **kw)
+    saved = sorted(ck.glob("chunk_*.npz"))
+    saved_vertices = sum(np.load(f)["T"].shape[0] for f in saved)
+    assert len(saved) >= 2 and saved_vertices < len(scene.positions)
+    done = []
+    res = transfer.compute(scene, checkpoint=ck, resume=True, progress=done.append, **kw)
+    assert res.coeffs.tobytes() == full.coeffs.tobytes()
+    # finished chunks were not recomputed, and progress still adds up to every ray
+    assert res.rays == full.rays - saved_vertices * 32
+    assert sum(done) == full.rays
+    assert not ck.exists()  # removed on success
+
+
+def test_resume_ignores_a_checkpoint_of_another_job(scene, tmp_path):
+    ck = tmp_path / "ck"
+    kw = dict(order=2, mode="shadowed", samples=16, seed=1, chunk_rays=16 * 50)
+    with pytest.raises(KeyboardInterrupt):
+        transfer.compute(scene, checkpoint=ck, progress=lambda n: (_ for _ in ()).throw(
+            KeyboardInterrupt), **kw)
+    other = transfer.compute(scene, checkpoint=ck, resume=True, **{**kw, "seed": 2})
+    assert other.coeffs.tobytes() == transfer.compute(scene, **{**kw, "seed": 2}).coeffs.tobytes()
+
+
+def test_unshadowed_mode_is_the_closed_form(scene):
+    res = transfer.compute(scene, order=4, mode="unshadowed")
+    np.testing.assert_array_equal(res.coeffs,
+                                  transfer.unshadowed(scene.normals, 4).astype(np.float32))
+    assert res.rays == 0 and res.coeffs.dtype == np.float32
+
+
+def test_ray_offsets_scale_with_the_scene():
+    P = np.array([[0, 0, 0], [1, 2, 2.0]])
+    np.testing.assert_allclose(transfer.ray_offsets(P), 3e-5)
+    far = P + 1e6  # tiny object far from the origin: the float32 floor takes over
+    eps = transfer.ray_offsets(far)
+    spacing = np.spacing(np.float32(1e6 + 2))
+    assert np.all(eps >= 32 * spacing)
+
+
+def test_kernels_match_their_python_versions(scene):
+    smp = transfer._Sampler(8, 3)
+    P, N = scene.positions, scene.normals
+    eps = transfer.ray_offsets(P)
+    args = (P, N, eps, 3, 7, smp.base, 5)
+    outs = [[np.empty((32, 3), np.float32), np.empty((32, 3), np.float32),
+             np.empty((4, 3, 3)), np.empty(4, np.int64)] for _ in range(2)]
+    transfer._rays_kernel(*args, *outs[0])
+    transfer._rays_kernel.py_func(*args, *outs[1])
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-7)
+    O, D, R, J = outs[0]
+    free = np.arange(32) % 3 != 0
+    closed = transfer.unshadowed(N[3:7], 3)
+    o1, o2 = np.empty((4, 9)), np.empty((4, 9))
+    transfer._project_kernel(free, smp.base, J, R, closed, True, 3, 0.4, o1)
+    transfer._project_kernel.py_func(free, smp.base, J, R, closed, True, 3, 0.4, o2)
+    np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-14)
+    prim = np.array([-1, 0, 5, 2] * 8, np.int32)
+    u = np.full(32, 0.25, np.float32)
+    v = np.full(32, 0.5, np.float32)
+    fn = np.cross(P[scene.faces[:, 1]] - P[scene.faces[:, 0]],
+                  P[scene.faces[:, 2]] - P[scene.faces[:, 0]])
+    two = np.zeros(len(scene.faces), bool)
+    res = []
+    for k in (transfer._hit_rows_kernel, transfer._hit_rows_kernel.py_func):
+        ip, c, w = np.empty(5, np.int64), np.empty(96, np.int64), np.empty(96)
+        nnz = k(prim, u, v, D, scene.faces, fn, two, 8, ip, c, w)
+        res.append((ip.copy(), c[:nnz].copy(), w[:nnz].copy()))
+    for a, b in zip(*res, strict=True):
+        np.testing.assert_array_equal(a, b)
+    ip, c, w = res[0]
+    assert np.all(np.diff(ip) >= 0) and np.all(w > 0) and w.sum() <= 4 * 1.0 + 1e-12
+    x = np.arange(len(P) * 2, dtype=float).reshape(-1, 2)
+    y1, y2 = np.empty((4, 2)), np.empty((4, 2))
+    transfer._apply_kernel(ip, c.astype(np.int32), w.astype(np.float32), x, y1)
+    transfer._apply_kernel.py_func(ip, c.astype(np.int32), w.astype(np.float32), x, y2)
+    np.testing.assert_allclose(y1, y2, rtol=1e-15)
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"samples": -4}, "samples"), ({"samples": 0}, "samples"), ({"samples": 2.5}, "samples"),
+    ({"mode": "ambient"}, "mode"), ({"order": 0}, "order"), ({"bounces": -1}, "bounces"),
+    ({"tolerance": 0.0}, "tolerance"), ({"seed": -1}, "seed"), ({"threads": 0}, "threads"),
+])
+def test_bad_settings(scene, kw, match):
+    with pytest.raises(PrtError, match=match):
+        transfer.compute(scene, **{"samples": 8, **kw})
+
+
+def test_bad_mesh_arrays(scene):
+    bad = scene_mesh([(np.eye(3), np.array([[0, 1, 2]]), [0.5] * 3, False)])
+    bad.positions = bad.positions.copy()
+    bad.positions[0, 0] = np.nan
+    with pytest.raises(PrtError, match="NaN"):
+        transfer.compute(bad, samples=4)
+    bad = scene_mesh([(np.eye(3), np.array([[0, 1, 2]]), [0.5] * 3, False)])
+    bad.normals = bad.normals * 2
+    with pytest.raises(PrtError, match="unit"):
+        transfer.compute(bad, samples=4)

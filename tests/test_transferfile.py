@@ -1,0 +1,117 @@
+"""prt.transferfile: round trip, byte reproducibility, atomic write, and refusals that
+say which of format version, convention or scene hash differs."""
+
+import zipfile
+
+import numpy as np
+import pytest
+
+import prt
+from prt import transferfile
+from prt.errors import PrtError
+
+
+def sample(mode="interreflected", order=3, V=10, F=6):
+    rng = np.random.default_rng(3)
+    C = order * order
+    shape = (V, C, 3) if mode == "interreflected" else (V, C)
+    return transferfile.TransferData(
+        coeffs=rng.normal(size=shape), positions=rng.normal(size=(V, 3)),
+        normals=np.tile([0, 1.0, 0], (V, 1)), faces=rng.integers(0, V, (F, 3)),
+        albedo=np.full((V, 3), 0.5), object_id=np.zeros(V, int),
+        double_sided=np.zeros(F, bool), object_names=["thing"], order=order, mode=mode,
+        samples=64, bounces=2, seed=1, scene_hash="ab" * 32)
+
+
+@pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
+def test_round_trip(tmp_path, mode):
+    d = sample(mode)
+    p = tmp_path / "t.npz"
+    transferfile.save(p, d)
+    r = transferfile.load(p, scene_hash="ab" * 32)
+    for name in ("coeffs", "positions", "normals", "faces", "albedo", "object_id",
+                 "double_sided"):
+        a, b = getattr(d, name), getattr(r, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert r.coeffs.dtype == np.float32 and r.positions.dtype == np.float64
+    assert r.faces.dtype == np.int32 and r.object_id.dtype == np.int32
+    assert (r.order, r.mode, r.samples, r.bounces, r.seed) == (3, mode, 64, 2, 1)
+    assert r.convention == prt.CONVENTION and r.prt_version == prt.__version__
+    assert r.object_names == ["thing"]
+    # self-describing: plain numpy can read every entry without pickles
+    with np.load(p, allow_pickle=False) as z:
+        assert str(z["convention"]) == prt.CONVENTION and int(z["format_version"]) == 1
+
+
+def test_same_data_same_bytes_and_float16(tmp_path):
+    d = sample()
+    transferfile.save(tmp_path / "a.npz", d)
+    transferfile.save(tmp_path / "b.npz", d)
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    d.coeffs = d.coeffs.astype(np.float16)
+    transferfile.save(tmp_path / "h.npz", d)
+    assert transferfile.load(tmp_path / "h.npz").coeffs.dtype == np.float16
+
+
+def _rewrite(src, dst, **changes):
+    """Copy a transfer file replacing some members (as another prt version would)."""
+    with np.load(src, allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    members.update(changes)
+    np.savez(dst, **members)
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"format_version": np.int64(99)}, "format version 99.*reads version 1"),
+    ({"convention": np.str_("other-convention")}, "convention 'other-convention' differs"),
+])
+def test_refuses_other_version_or_convention(tmp_path, change, match):
+    transferfile.save(tmp_path / "a.npz", sample())
+    _rewrite(tmp_path / "a.npz", tmp_path / "b.npz", **change)
+    with pytest.raises(PrtError, match=match):
+        transferfile.load(tmp_path / "b.npz")
+
+
+def test_refuses_other_scene_hash(tmp_path):
+    transferfile.save(tmp_path / "a.npz", sample())
+    with pytest.raises(PrtError, match="scene hash abababababab.*does not match.*cdcdcd"):
+        transferfile.load(tmp_path / "a.npz", scene_hash="cd" * 32)
+    transferfile.load(tmp_path / "a.npz")  # no expectation: accepted
+
+
+def test_missing_corrupt_and_foreign_files(tmp_path):
+    with pytest.raises(PrtError, match="not found"):
+        transferfile.load(tmp_path / "none.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip at all")
+    with pytest.raises(PrtError, match="corrupt"):
+        transferfile.load(tmp_path / "junk.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(PrtError, match="not a prt transfer file"):
+        transferfile.load(tmp_path / "other.npz")
+    transferfile.save(tmp_path / "a.npz", sample())
+    data = (tmp_path / "a.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(PrtError, match="corrupt"):
+        transferfile.load(tmp_path / "cut.npz")
+
+
+def test_inconsistent_shapes_are_refused():
+    d = sample()
+    with pytest.raises(PrtError, match="coeffs"):
+        transferfile.TransferData(**{**d.__dict__, "coeffs": d.coeffs[:, :4]})
+
+
+def test_write_is_atomic(tmp_path, monkeypatch):
+    p = tmp_path / "t.npz"
+    transferfile.save(p, sample())
+    before = p.read_bytes()
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np.lib.format, "write_array", boom)
+    with pytest.raises(OSError):
+        transferfile.save(p, sample(mode="shadowed"))
+    assert p.read_bytes() == before
+    assert [f.name for f in tmp_path.iterdir()] == ["t.npz"]  # no temporary left
+    assert zipfile.is_zipfile(p)
