@@ -1,0 +1,87 @@
+"""The whole PRT pipeline against an independent path tracer (tests/reference_tracer.py).
+
+The lighting is a positive polynomial of degree 2 in the direction, so it is exactly
+band-limited to order 3: then sum_i T_i L_i equals the integral of L V cos for *any*
+transfer function, and PRT at order >= 3 is exact up to its Monte Carlo and
+tessellation error (SH truncation plays no part). The scene is a coloured sphere resting
+on a coloured ground plane: contact shadows, self-occlusion of the plane and colour
+bleeding between two objects.
+"""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+from helpers import gauss_sphere
+from reference_tracer import ReferenceTracer
+
+from prt import mesh as meshmod
+from prt import sh, transfer
+from prt.shade import shade
+
+RHO_SPHERE = np.array([0.9, 0.5, 0.2])
+RHO_GROUND = np.array([0.3, 0.8, 0.6])
+
+
+def sky(d):
+    """A bright-zenith, coloured, strictly positive degree-2 environment (N, 3)."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    base = 1.0 + 0.7 * y + 0.25 * x * z - 0.2 * (x * x - z * z)
+    return np.stack([base, base * 0.9 + 0.1 * x, 1.1 * base - 0.1 * z], axis=1)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    s = trimesh.creation.icosphere(3, radius=0.5)
+    sv = s.vertices + [0.0, 0.5, 0.0]
+    gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [4.0, 4.0], 40)
+    P = np.vstack([sv, gv])
+    F = np.vstack([s.faces, gf + len(sv)])
+    N = np.vstack([meshmod.vertex_normals(sv, s.faces), meshmod.vertex_normals(gv, gf)])
+    A = np.vstack([np.broadcast_to(RHO_SPHERE, sv.shape), np.broadcast_to(RHO_GROUND, gv.shape)])
+    mesh = SimpleNamespace(positions=P, normals=N, faces=F.astype(np.int64),
+                           albedo=A.astype(np.float32), double_sided=np.zeros(len(F), bool))
+    face_albedo = A[F[:, 0]]
+    # probe vertices: ground points at increasing distance from the contact point, and
+    # sphere points from the underside (deep in the contact shadow) to the top
+    g = len(sv) + np.arange(len(gv))
+    r = np.linalg.norm(gv[:, [0, 2]], axis=1)
+    ground_probe = [g[np.argmin(np.abs(r - t) + 10 * (np.abs(gv[:, 2]) > 1e-9))]
+                    for t in (0.1, 0.3, 0.6, 1.0, 1.6)]
+    height = sv[:, 1]
+    sphere_probe = [int(np.argmin(np.abs(height - h))) for h in (0.05, 0.25, 0.5, 0.8, 1.0)]
+    probe = np.array(ground_probe + sphere_probe)
+    return mesh, face_albedo, probe
+
+
+def light_coeffs(order):
+    d, w = gauss_sphere(order + 2, 2 * order + 4)  # exact for the degree-2 map
+    return sh.evaluate(d, order).T @ (w[:, None] * sky(d))
+
+
+@pytest.mark.parametrize("mode, bounces", [("shadowed", 0), ("interreflected", 2)])
+def test_prt_matches_path_tracer(scene, mode, bounces):
+    mesh, face_albedo, probe = scene
+    order, samples = 3, 1024
+    res = transfer.compute(mesh, order=order, mode=mode, samples=samples, bounces=bounces,
+                           seed=7)
+    L = light_coeffs(order)
+    prt_rad = shade(np.ascontiguousarray(res.coeffs), L, mesh.albedo)[probe]
+    tracer = ReferenceTracer(mesh.positions, mesh.faces, face_albedo)
+    n_ref = 40000
+    ref = tracer.radiance(mesh.positions[probe], mesh.normals[probe], mesh.albedo[probe],
+                          sky, n_ref, bounces, seed=3)
+    # Error budget: the tracer's standard error (radiance <= rho * max L ~ 2 over
+    # n_ref cosine samples), PRT's Monte Carlo error (stratified, well under
+    # 1/sqrt(samples) of the same scale) and, with bounces, the barycentric
+    # interpolation of transfer on a 642-vertex sphere (about 1% of the indirect part).
+    scale = np.max(ref, axis=1, keepdims=True)
+    tol = 4 * 2.0 / math.sqrt(n_ref) + 2.0 / math.sqrt(samples) * 0.5 + 0.01 * scale
+    err = np.abs(prt_rad - ref)
+    assert np.all(err < tol), np.c_[prt_rad, ref, err / scale]
+    # and the comparison is not vacuous: shadows and bleeding change the answer a lot
+    unshadowed = shade(transfer.unshadowed(mesh.normals, order).astype(np.float32), L,
+                       mesh.albedo)[probe]
+    assert np.max(np.abs(unshadowed - ref) / scale) > 0.2
