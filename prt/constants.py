@@ -53,6 +53,10 @@ SINGULAR_DET = 1e-12
 #: interrupted run loses little.
 CHUNK_RAYS = 1 << 19
 
+#: Smallest chunk worth a thread hand-off (~50 us of Python and pool overhead each):
+#: 2**15 rays take ~2 ms to cast, so the hand-off costs < 3%.
+MIN_CHUNK_RAYS = 1 << 15
+
 #: Number of differently shifted base lattices per sample count (see prt.sampling): each
 #: vertex uses one of them, rotated about its normal by its own angle.
 N_BASE_SETS = 16

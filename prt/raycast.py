@@ -82,6 +82,10 @@ class RayScene:
         self._scene = rtcore_scene.EmbreeScene()
         # keep a reference: the Embree buffers point into these arrays
         self._mesh = TriangleMesh(self._scene, self._vertices, self._faces)
+        # embreex commits (builds the BVH) on the first run(); do it here, once, so that
+        # threads never race to commit the same scene
+        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
+                        query="OCCLUDED")
         self.threads = default_threads() if threads is None else max(1, int(threads))
         self._pool = None
 
@@ -114,7 +118,7 @@ class RayScene:
 
     # --------------------------------------------------------------------- queries
 
-    def occluded(self, origins, directions, tfar=None, parallel=True):
+    def occluded(self, origins, directions, tfar=None, parallel=True, validate=True):
         """Whether each ray hits any triangle with 0 <= t < tfar.
 
         Parameters
@@ -124,12 +128,15 @@ class RayScene:
         tfar : None, float or (N,) float; default: unbounded
         parallel : bool, split over the thread pool (callers already running on
             worker threads pass False)
+        validate : bool, check shapes and finiteness (a full pass over the rays);
+            internal callers that generate C-contiguous float32 rays themselves
+            pass False
 
         Returns
         -------
         (N,) bool, True where blocked.
         """
-        o, d = self._rays(origins, directions)
+        o, d = self._rays(origins, directions) if validate else (origins, directions)
         n = o.shape[0]
         dists = None
         if tfar is not None:
@@ -148,19 +155,19 @@ class RayScene:
         self._map(run, n, parallel)
         return out
 
-    def intersect(self, origins, directions, parallel=True):
+    def intersect(self, origins, directions, parallel=True, validate=True):
         """Closest hit of each ray (t >= 0).
 
         Parameters
         ----------
         origins, directions : (N, 3) float, world units
-        parallel : bool, as for :meth:`occluded`
+        parallel, validate : bool, as for :meth:`occluded`
 
         Returns
         -------
         Hits with (N,) arrays prim, u, v, t.
         """
-        o, d = self._rays(origins, directions)
+        o, d = self._rays(origins, directions) if validate else (origins, directions)
         n = o.shape[0]
         prim = np.empty(n, dtype=np.int32)
         u = np.empty(n, dtype=np.float32)

@@ -19,6 +19,7 @@ deterministic and independent of chunking and threads.
 Arrays: u (N, 2) float64 in [0, 1); directions (N, 3) float64 unit vectors; pdf (N,).
 """
 
+import functools
 import math
 
 import numpy as np
@@ -192,6 +193,8 @@ def _count(n, name):
 def base_sets(samples, n_sets):
     """The local-frame direction sets the precompute rotates onto each vertex.
 
+    Cached per (samples, n_sets); the returned array is read-only.
+
     Set j is the Fibonacci lattice shifted along u1 by (j + 0.5) / (n_sets * samples),
     a different position inside each of the ``samples`` strata, mapped to the
     cosine-weighted hemisphere about +z.
@@ -200,12 +203,16 @@ def base_sets(samples, n_sets):
     -------
     (n_sets, samples, 3) float64 unit vectors with z > 0.
     """
-    samples = _count(samples, "samples")
-    n_sets = _count(n_sets, "n_sets")
+    return _base_sets(_count(samples, "samples"), _count(n_sets, "n_sets"))
+
+
+@functools.lru_cache(maxsize=8)
+def _base_sets(samples, n_sets):
     out = np.empty((n_sets, samples, 3))
     for j in range(n_sets):
         shift = ((j + 0.5) / (n_sets * samples) - 0.5 / samples, 0.0)
         out[j] = square_to_cosine_hemisphere(fibonacci_lattice(samples, shift))
+    out.flags.writeable = False
     return out
 
 

@@ -60,6 +60,7 @@ from prt._jit import jit, pjit
 from prt.constants import (
     CHUNK_RAYS,
     FLOAT32_EPS,
+    MIN_CHUNK_RAYS,
     N_BASE_SETS,
     RAY_OFFSET_FACTOR,
     RAY_OFFSET_FLOOR_ULPS,
@@ -133,11 +134,13 @@ def _rays_kernel(P, N, eps, lo, hi, base, seed, O, D, R, J):
 
 
 @jit
-def _project_kernel(free, base, J, R, closed, control, order, scale, out):
+def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
     """SH projection of each vertex's samples (B = out.shape[0] vertices, S each).
 
-    Integrates the minority set: with few blocked rays, out = closed - scale * sum over
-    blocked y(w) (a control variate: exact when nothing is blocked); otherwise out =
+    Integrates the minority set: with few blocked rays, out = lam_l y_lm(n) - scale *
+    sum over blocked y(w) (the closed-form cosine lobe about ``normals[b]``, Funk–Hecke
+    eigenvalues ``lam`` (order,), as a control variate: exact when nothing is
+    blocked); otherwise out =
     scale * sum over free y(w) (exactly zero when everything is blocked). Directions
     w = R[b] base[J[b], k] are rebuilt in float64. ``control`` False forces the plain
     free-ray sum (used to measure the quadrature error alone).
@@ -152,8 +155,14 @@ def _project_kernel(free, base, J, R, closed, control, order, scale, out):
                 n_blocked += 1
         use_blocked = control and 2 * n_blocked <= S
         sign = -scale if use_blocked else scale
-        for i in range(C):
-            out[b, i] = closed[b, i] if use_blocked else 0.0
+        if use_blocked:
+            eval_into(normals[b, 0], normals[b, 1], normals[b, 2], order, y)
+            for l in range(order):
+                for i in range(l * l, (l + 1) * (l + 1)):
+                    out[b, i] = lam[l] * y[i]
+        else:
+            for i in range(C):
+                out[b, i] = 0.0
         j = J[b]
         for k in range(S):
             if free[b * S + k] == use_blocked:
@@ -192,9 +201,15 @@ def _hit_rows_kernel(prim, u, v, D, faces, fnormal, two_sided, S, indptr, cols, 
                       + D[r, 2] * fnormal[p, 2])
             if facing >= 0.0 and not two_sided[p]:
                 continue  # back of a single-sided face: reflects nothing, still blocks
-            bu = np.float64(u[r])
-            bv = np.float64(v[r])
-            b0 = 1.0 - bu - bv
+            # float32 barycentrics can stray ~1e-7 outside the triangle: clamp and
+            # renormalise so the weights stay a convex combination (energy bound)
+            bu = max(np.float64(u[r]), 0.0)
+            bv = max(np.float64(v[r]), 0.0)
+            b0 = max(1.0 - bu - bv, 0.0)
+            tot = b0 + bu + bv
+            b0 /= tot
+            bu /= tot
+            bv /= tot
             c[m] = faces[p, 0]
             w[m] = b0 * inv_s
             c[m + 1] = faces[p, 1]
@@ -315,9 +330,12 @@ class _Sampler:
     """The base direction sets for one (samples, order) and the per-chunk kernels."""
 
     def __init__(self, samples, order):
+        from prt import zonal
+
         self.samples = samples
         self.order = order
         self.base = base_sets(samples, N_BASE_SETS)
+        self.lam = zonal.clamped_cosine(order)
 
     def rays(self, P, N, eps, lo, hi, seed):
         B, S = hi - lo, self.samples
@@ -330,9 +348,8 @@ class _Sampler:
 
     def project(self, free, R, J, normals):
         """(B, C) transfer of B vertices with unit ``normals`` (B, 3) from ``free``."""
-        closed = unshadowed(normals, self.order)
         out = np.empty((R.shape[0], self.order * self.order))
-        _project_kernel(free, self.base, J, R, closed, True, self.order,
+        _project_kernel(free, self.base, J, R, normals, self.lam, True, self.order,
                         math.pi / self.samples, out)
         return out
 
@@ -352,8 +369,8 @@ def unshadowed_mc(normals, order, samples, seed=0):
     _, _, R, J = smp.rays(np.zeros_like(N), N, np.zeros(V), 0, V, seed)
     # every ray free, no control variate: the plain estimate (pi/S) sum y(w)
     out = np.empty((V, order * order))
-    _project_kernel(np.ones(V * samples, dtype=np.bool_), smp.base, J, R,
-                    np.zeros((V, order * order)), False, order, math.pi / samples, out)
+    _project_kernel(np.ones(V * samples, dtype=np.bool_), smp.base, J, R, N, smp.lam, False,
+                    order, math.pi / samples, out)
     return out
 
 
@@ -456,7 +473,7 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     resume : bool, reuse the finished chunks of an interrupted identical job
     progress : callable(rays_done_now), optional, called in the calling thread after
         each chunk; it may raise (e.g. KeyboardInterrupt) to stop the run
-    chunk_rays : int, optional, rays per chunk (default :data:`CHUNK_RAYS`)
+    chunk_rays : int, optional, rays per chunk (default: :func:`chunk_vertices`)
 
     Returns
     -------
@@ -473,9 +490,7 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     from prt.raycast import RayScene, default_threads
 
     threads = default_threads() if threads is None else _positive_int(threads, "threads")
-    # At least 16 chunks so every thread of a small job has work to the end; the size
-    # depends only on the job (never on the thread count), as the checkpoint key needs.
-    per_chunk = max(1, min((chunk_rays or CHUNK_RAYS) // samples, -(-P.shape[0] // 16)))
+    per_chunk = chunk_vertices(P.shape[0], samples, chunk_rays)
     V = P.shape[0]
     bounds = [(lo, min(V, lo + per_chunk)) for lo in range(0, V, per_chunk)]
     ckpt = None
@@ -495,7 +510,7 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
         lo, hi = bounds[i]
         O, D, R, J = smp.rays(P, N, eps, lo, hi, seed)
         if interreflect:
-            hits = scene.intersect(O, D, parallel=False)
+            hits = scene.intersect(O, D, parallel=False, validate=False)
             free = hits.prim < 0
             Tc = smp.project(free, R, J, N[lo:hi])
             indptr = np.empty(hi - lo + 1, dtype=np.int64)
@@ -506,7 +521,7 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
             res = {"T": Tc, "indptr": indptr, "indices": cols[:nnz].astype(np.int32),
                    "data": vals[:nnz].astype(np.float32)}
         else:
-            free = ~scene.occluded(O, D, parallel=False)
+            free = ~scene.occluded(O, D, parallel=False, validate=False)
             res = {"T": smp.project(free, R, J, N[lo:hi])}
         if ckpt is not None:
             ckpt.save(i, res)
@@ -517,6 +532,10 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     todo = []
     for i in range(len(bounds)):
         got = ckpt.load(i) if ckpt is not None else None
+        lo, hi = bounds[i]
+        if got is not None and (got.get("T", np.empty(0)).shape != (hi - lo, C) or (
+                interreflect and not {"indptr", "indices", "data"} <= set(got))):
+            got = None  # not what this job writes: recompute it
         if got is None:
             todo.append(i)
             continue
@@ -558,6 +577,17 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     return TransferResult(coeffs, order, mode, samples, applied, seed, rays, seconds)
 
 
+def chunk_vertices(n_vertices, samples, chunk_rays=None):
+    """Vertices per work chunk: about ``chunk_rays`` (default CHUNK_RAYS) rays, but at
+    least 16 chunks so every thread of a small job has work to the end, and no chunk
+    below MIN_CHUNK_RAYS rays. It depends only on the job, never on the thread count,
+    as the checkpoint key requires."""
+    if chunk_rays is not None:
+        return max(1, int(chunk_rays) // samples)
+    per = min(CHUNK_RAYS // samples, -(-n_vertices // 16))
+    return max(1, per, -(-MIN_CHUNK_RAYS // samples))
+
+
 def _store(i, res, bounds, T0, rows):
     lo, hi = bounds[i]
     T0[lo:hi] = res["T"]
@@ -589,6 +619,7 @@ def _bounce(T0, albedo, indptr, indices, data, bounces, tolerance):
     out = np.empty((V, C, 3), dtype=np.float32)
     applied = 0
     nxt = np.empty_like(T0)
+    lit = np.empty_like(T0)
     for c in range(3):
         total = T0.copy()
         cur = T0.copy()
@@ -597,7 +628,8 @@ def _bounce(T0, albedo, indptr, indices, data, bounces, tolerance):
         while True:
             if tolerance is None and b >= bounces:
                 break
-            _apply_kernel(indptr, indices, data, rho * cur, nxt)
+            np.multiply(rho, cur, out=lit)
+            _apply_kernel(indptr, indices, data, lit, nxt)
             cur, nxt = nxt, cur
             total += cur
             b += 1

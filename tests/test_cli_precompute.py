@@ -25,13 +25,15 @@ albedo = [0.6, 0.6, 0.6]
 
 [ground]
 size = [4.0, 4.0]
-resolution = 6
+resolution = 90
 """
 
 
 @pytest.fixture
 def scene_file(tmp_path):
-    trimesh.creation.icosphere(2).export(tmp_path / "ball.ply")
+    # ~11k vertices x 16 samples: six chunks of prt.constants.MIN_CHUNK_RAYS, so an
+    # interruption after two leaves work to resume
+    trimesh.creation.icosphere(4).export(tmp_path / "ball.ply")
     p = tmp_path / "scene.toml"
     p.write_text(SCENE)
     return p
@@ -152,3 +154,39 @@ def test_float16_option(scene_file, tmp_path):
     assert main(["precompute", str(scene_file), "-o", str(out), "--float16", "-q"]) == 0
     d = transferfile.load(out)
     assert d.coeffs.dtype == np.float16
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_real_interruption_then_resume(tmp_path, sig):
+    """A real ``prt precompute`` process is interrupted (Ctrl-C's SIGINT, or SIGKILL)
+    once some chunks are checkpointed; ``--resume`` then writes the same bytes as an
+    uninterrupted run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    trimesh.creation.icosphere(4).export(tmp_path / "ball.ply")
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(SCENE.replace("samples = 16", "samples = 2048"))
+    out = tmp_path / "t.npz"
+    cmd = [sys.executable, "-m", "prt", "precompute", str(scene_file), "-o", str(out), "-q"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while len(list(checkpoint_folder(out).glob("chunk_*.npz"))) < 2:
+        assert proc.poll() is None and time.time() < deadline, "finished too soon"
+        time.sleep(0.02)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=120)
+    if sig == "SIGINT":
+        assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
+    else:
+        assert proc.returncode == -signal.SIGKILL
+    assert not out.exists()
+    done = len(list(checkpoint_folder(out).glob("chunk_*.npz")))
+    assert done >= 2
+    subprocess.run(cmd + ["--resume"], check=True)
+    fresh = tmp_path / "fresh.npz"
+    subprocess.run(cmd[:-3] + ["-o", str(fresh), "-q"], check=True)
+    assert out.read_bytes() == fresh.read_bytes()

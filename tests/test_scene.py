@@ -197,3 +197,18 @@ def test_shipped_bunny_builds():
     assert m.names == ["bunny", "ground"]
     np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0, atol=1e-12)
     assert m.positions.shape[0] == m.albedo.shape[0] == m.object_id.shape[0]
+
+
+def test_non_uniform_scale_gives_the_ellipsoids_normals(folder):
+    """Normals are recomputed from the world-space mesh: a unit sphere scaled by
+    (2, 1, 1) has normals along the gradient (x / 4, y, z) of x^2/4 + y^2 + z^2, up to
+    the tessellation error of the smooth normals (< 2 degrees for icosphere level 3)."""
+    trimesh.creation.icosphere(3).export(folder / "ball.ply")
+    text = BASE.format(extra="").replace("scale = 2.0", "scale = [2.0, 1.0, 1.0]")
+    text = text.replace("rotate = { axis = [0, 1, 0], degrees = 90 }\n", "")
+    m = scene.load(write(folder, text)).build()
+    p = m.positions - [1.0, 2.0, 3.0]
+    g = p * [0.25, 1.0, 1.0]
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    angle = np.degrees(np.arccos(np.clip(np.sum(g * m.normals, axis=1), -1, 1)))
+    assert angle.max() < 2.0

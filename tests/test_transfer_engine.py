@@ -98,11 +98,13 @@ def test_kernels_match_their_python_versions(scene):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-7)
     O, D, R, J = outs[0]
     free = np.arange(32) % 3 != 0
-    closed = transfer.unshadowed(N[3:7], 3)
-    o1, o2 = np.empty((4, 9)), np.empty((4, 9))
-    transfer._project_kernel(free, smp.base, J, R, closed, True, 3, 0.4, o1)
-    transfer._project_kernel.py_func(free, smp.base, J, R, closed, True, 3, 0.4, o2)
-    np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-14)
+    nb = np.ascontiguousarray(N[3:7])
+    for control in (True, False):
+        o1, o2 = np.empty((4, 9)), np.empty((4, 9))
+        transfer._project_kernel(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4, o1)
+        transfer._project_kernel.py_func(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4,
+                                         o2)
+        np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-14)
     prim = np.array([-1, 0, 5, 2] * 8, np.int32)
     u = np.full(32, 0.25, np.float32)
     v = np.full(32, 0.5, np.float32)

@@ -39,7 +39,7 @@ def register(subparsers):
     g.add_argument("--tolerance", type=float,
                    help="bounce until a bounce adds less than this fraction")
     p.add_argument("--seed", type=int, help="sampling seed; scene default")
-    p.add_argument("--threads", type=int, help="worker threads (default: all CPUs)")
+    p.add_argument("--threads", type=int, help="worker threads; all CPUs when omitted")
     p.add_argument("--float16", action="store_true", help="store coefficients as float16")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its checkpoint (OUT.partial/)")

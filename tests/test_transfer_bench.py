@@ -1,0 +1,95 @@
+"""Benchmark (``pytest -m bench tests/test_transfer_bench.py -s``, or run this file):
+the whole shadowed precompute against raw embreex OCCLUDED on the same rays.
+
+Both are timed in the same process on the same float32 rays (``transfer.vertex_rays``),
+cast in the same chunks on the same number of threads. The precompute's time includes
+everything :func:`prt.transfer.compute` does: building the Embree scene, generating the
+directions, casting, and the SH projection; the report also gives the ratio without the
+one-off Embree BVH build. Target (issue 4): the precompute sustains >= 0.8 of raw.
+"""
+
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from prt import mesh as meshmod
+from prt import transfer
+from prt.raycast import RayScene, default_threads
+from prt.scene import SceneMesh
+
+DATA = Path("/work/shared/data/meshes")
+CASES = [("bunny_lowres.ply", 256), ("bunny_lowres.ply", 4096), ("stanford-bunny.obj", 64),
+         ("stanford-bunny.obj", 256)]
+
+
+def load(name):
+    v, f = meshmod.load_mesh(DATA / name)
+    v, f, _ = meshmod.clean(v, f)
+    return SceneMesh(v, meshmod.vertex_normals(v, f), f, np.full(v.shape, 0.8, np.float32),
+                     np.zeros(len(v), np.int32), np.zeros(len(f), bool))
+
+
+def raw_occluded(mesh, O, D, chunk, threads):
+    """Rays/s of bare embreex OCCLUDED calls over the given rays (scene prebuilt)."""
+    rs = RayScene(mesh.positions, mesh.faces, threads=1)
+    scene = rs._scene  # the bare embreex scene: no validation, no casts
+    starts = range(0, O.shape[0], chunk)
+    t = time.perf_counter()
+    with ThreadPoolExecutor(threads) as ex:
+        list(ex.map(lambda s: scene.run(O[s:s + chunk], D[s:s + chunk], query="OCCLUDED"),
+                    starts))
+    return O.shape[0] / (time.perf_counter() - t)
+
+
+def measure(name, samples, threads=None, repeats=5):
+    threads = threads or default_threads()
+    mesh = load(name)
+    V = mesh.positions.shape[0]
+    transfer.compute(mesh, order=5, samples=4, seed=0)  # compile / load the kernels
+    O, D = transfer.vertex_rays(mesh, 0, V, samples, seed=0)
+    per_chunk = transfer.chunk_vertices(V, samples)
+    t = time.perf_counter()
+    RayScene(mesh.positions, mesh.faces)
+    bvh = time.perf_counter() - t
+    raw, full, no_bvh = [], [], []
+    for _ in range(repeats):  # interleaved pairs: the machine is shared, load drifts
+        raw.append(raw_occluded(mesh, O, D, per_chunk * samples, threads))
+        res = transfer.compute(mesh, order=5, mode="shadowed", samples=samples, seed=0,
+                               threads=threads)
+        full.append(res.rays / res.seconds)
+        no_bvh.append(res.rays / (res.seconds - bvh))
+    raw, full, no_bvh = np.array(raw), np.array(full), np.array(no_bvh)
+    # the median of the paired ratios resists load spikes that hit one side of a pair
+    return dict(mesh=name, V=V, samples=samples, threads=threads, rays=V * samples,
+                raw=float(np.median(raw)), precompute=float(np.median(full)),
+                ratio=float(np.median(full / raw)), bvh=bvh,
+                ratio_no_bvh=float(np.median(no_bvh / raw)))
+
+
+def report(r):
+    return (f"{r['mesh']:>20} V={r['V']:>6} S={r['samples']:>5} threads={r['threads']} "
+            f"rays={r['rays'] / 1e6:6.2f}M  raw OCCLUDED {r['raw'] / 1e6:6.2f} M/s  "
+            f"precompute {r['precompute'] / 1e6:6.2f} M/s  ratio {r['ratio']:.2f}  "
+            f"(BVH build {r['bvh'] * 1e3:.0f} ms; ratio without it {r['ratio_no_bvh']:.2f})")
+
+
+@pytest.mark.bench
+@pytest.mark.parametrize(("name", "samples"), CASES)
+def test_precompute_keeps_up_with_raw_embree(name, samples):
+    if not (DATA / name).is_file():
+        pytest.skip(f"{DATA / name} not available")
+    r = measure(name, samples)
+    print(report(r))
+    # "sustains": the steady-state rate, i.e. without the one-off BVH build, which is
+    # 7-14% of the shortest (0.2 s) case here and vanishes on long runs
+    assert r["ratio_no_bvh"] >= 0.8
+
+
+if __name__ == "__main__":
+    for name, samples in CASES:
+        print(report(measure(name, samples)), flush=True)
+    sys.exit(0)
