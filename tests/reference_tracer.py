@@ -21,12 +21,15 @@ from embreex.mesh_construction import TriangleMesh
 
 
 class ReferenceTracer:
-    """Path tracer over a triangle soup with per-face albedo (F, 3)."""
+    """Path tracer over a triangle soup with per-face albedo (F, 3) and an optional
+    per-face double-sided flag (F,) (default: all single-sided)."""
 
-    def __init__(self, vertices, faces, face_albedo):
+    def __init__(self, vertices, faces, face_albedo, double_sided=None):
         self.v = np.asarray(vertices, dtype=np.float64)
         self.f = np.asarray(faces, dtype=np.int64)
         self.albedo = np.asarray(face_albedo, dtype=np.float64).reshape(-1, 3)
+        self.two_sided = (np.zeros(len(self.f), bool) if double_sided is None
+                          else np.asarray(double_sided, bool))
         tri = self.v[self.f]
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self.ng = n / np.linalg.norm(n, axis=1, keepdims=True)
@@ -78,9 +81,12 @@ class ReferenceTracer:
             t = hit["tfar"][keep].astype(np.float64)
             p = org[keep] + t[:, None] * d[keep]
             ng = self.ng[prim]
-            ng = np.where((np.sum(ng * d[keep], axis=1) > 0)[:, None], -ng, ng)  # face the ray
-            # cosine sampling: (rho/pi) * pi * L_in  -> the throughput picks up rho
-            thr = thr[keep] * self.albedo[prim]
+            back = np.sum(ng * d[keep], axis=1) > 0
+            ng = np.where(back[:, None], -ng, ng)  # face the ray
+            # cosine sampling: (rho/pi) * pi * L_in  -> the throughput picks up rho;
+            # the back of a single-sided face is black
+            reflect = ~back | self.two_sided[prim]
+            thr = thr[keep] * self.albedo[prim] * reflect[:, None]
             alive = alive[keep]
             nrm = ng
             org = p + self.eps * ng

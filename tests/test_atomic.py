@@ -22,3 +22,13 @@ def test_failure_keeps_old_file_and_leaves_no_temp(tmp_path):
             raise RuntimeError("crash mid-write")
     assert p.read_bytes() == b"old"
     assert [f.name for f in tmp_path.iterdir()] == ["out.bin"]
+
+
+def test_output_gets_umask_permissions(tmp_path):
+    import os
+
+    p = tmp_path / "perm.txt"
+    atomic.write_text(p, "x")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (p.stat().st_mode & 0o777) == (0o666 & ~umask)

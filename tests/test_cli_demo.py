@@ -178,3 +178,10 @@ def test_exit_codes_of_the_installed_entry_point(tmp_path):
     assert "Traceback" not in bad.stderr
     usage = run("demo", "--bogus")
     assert usage.returncode == 2 and "usage:" in usage.stderr
+
+
+def test_a_shorter_rerun_leaves_one_frame_sequence(tmp_path):
+    assert main(["demo", "-o", str(tmp_path), *TINY]) == 0
+    assert main(["demo", "-o", str(tmp_path), *TINY[:-3], "--frames", "2", "-q"]) == 0
+    frames = sorted(p.name for p in (tmp_path / "demo" / "relight").glob("frame_*.png"))
+    assert frames == ["frame_0000.png", "frame_0001.png"]

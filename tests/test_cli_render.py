@@ -63,6 +63,22 @@ def test_white_furnace_through_the_cli(scene, capsys):
     assert np.all(px <= 1.0 + 1e-5)
 
 
+def test_transparent_background(scene):
+    # Furnace again: un-premultiplied colour is radiance 1 (code 255) wherever the sphere
+    # covers any sample, and alpha is the coverage.
+    out = scene / "t.png"
+    assert main(["render", str(scene / "scene.toml"), "-t", str(scene / "t.npz"), "-o",
+                 str(out), "--background", "transparent", "-q"]) == 0
+    with Image.open(out) as im:
+        assert im.mode == "RGBA"
+        px = np.asarray(im)
+    a = px[..., 3]
+    assert a[12, 16] == 255 and a[0, 0] == 0 and 0 < np.count_nonzero((a > 0) & (a < 255))
+    assert np.all(px[a > 0][:, :3] == 255) and np.all(px[a == 0][:, :3] == 0)
+    assert main(["render", str(scene / "scene.toml"), "-t", str(scene / "t.npz"), "-o",
+                 str(scene / "t.exr"), "--background", "transparent", "-q"]) == 1
+
+
 def test_png_options(scene):
     out = scene / "a.png"
     assert main(["render", str(scene / "scene.toml"), "-t", str(scene / "t.npz"), "-o",

@@ -168,3 +168,20 @@ def test_scalar_helpers_match_py_func():
         image._tonemap_pixel(0.7, -0.1, 3.0, mode, image._ACES_IN, image._ACES_OUT, a)
         image._tonemap_pixel.py_func(0.7, -0.1, 3.0, mode, image._ACES_IN, image._ACES_OUT, b)
         np.testing.assert_allclose(a, b, rtol=1e-15)
+
+
+def test_alpha_unpremultiplies_and_adds_a_channel():
+    # premultiplied 0.5 * 0.5 at coverage 0.5 -> colour 0.5 -> code 188, alpha 128
+    img = np.zeros((1, 3, 3), np.float32)
+    img[0, 0] = 0.25
+    img[0, 1] = 0.5
+    alpha = np.array([[0.5, 1.0, 0.0]])
+    out = image.to_display(img, alpha=alpha)
+    assert out.shape == (1, 3, 4)
+    np.testing.assert_array_equal(out[0, :, 3], [128, 255, 0])
+    np.testing.assert_array_equal(out[0, :2, :3], 188)
+    assert np.all(out[0, 2] == 0)
+    with pytest.raises(PrtError, match="alpha"):
+        image.to_display(img, alpha=np.ones((2, 2)))
+    with pytest.raises(PrtError, match="RGB only"):
+        image.save("/tmp/never.exr", img, alpha=alpha)

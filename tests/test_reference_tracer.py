@@ -39,7 +39,10 @@ def test_integrating_sphere_geometric_series():
     c = s.triangles_center
     keep = c[:, 1] < math.cos(cap)  # remove the faces of the cap around +Y
     s.update_faces(keep)
-    tr = ReferenceTracer(s.vertices, s.faces, np.full((len(s.faces), 3), rho))
+    inward = s.faces[:, ::-1]  # the wall is seen from inside: wind it inward
+    tr = ReferenceTracer(s.vertices, inward, np.full((len(s.faces), 3), rho))
+    # the outward winding is the back side: single-sided, it reflects nothing
+    dark = ReferenceTracer(s.vertices, s.faces, np.full((len(s.faces), 3), rho))
     # interior points on the bottom of the wall, normals pointing inward
     p = np.array([[0.0, -0.999, 0.0], [0.5, -0.86, 0.0]])
     n = -p / np.linalg.norm(p, axis=1, keepdims=True)
@@ -51,3 +54,5 @@ def test_integrating_sphere_geometric_series():
         sigma = rho * math.sqrt(f_mesh * (1 - f_mesh) / 20000) * (k + 1)  # crude upper bound
         assert np.all(np.abs(L[:, 0] - expect) < 4 * sigma), (k, L[:, 0], expect)
     assert abs(f_mesh - f) < 0.01
+    L = dark.radiance(p, n, np.full((2, 3), rho), white, 20000, 3, seed=9)
+    assert np.all(np.abs(L[:, 0] - rho * f_mesh) < 4 * rho * math.sqrt(f_mesh / 20000))

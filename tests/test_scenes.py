@@ -154,3 +154,19 @@ def test_camera_sees_every_object(built, stem):
         if len(names) == 1:
             border = np.concatenate([face_obj[0], face_obj[-1], face_obj[:, 0], face_obj[:, -1]])
             assert not np.any(border == k), f"{stem}: {name!r} is cut by the frame edge"
+
+
+def test_assets_are_reproduced_byte_for_byte_by_their_script():
+    """tools/make_scene_assets.py --verify rebuilds every mesh and map from shared/data and
+    compares bytes. Needs the source data and the `assets` extra (fast-simplification);
+    skipped where either is missing (a fresh CI venv has no decimation library)."""
+    pytest.importorskip("fast_simplification")
+    import importlib.util
+
+    tool = SCENES.parent / "tools" / "make_scene_assets.py"
+    spec = importlib.util.spec_from_file_location("make_scene_assets", tool)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if not all((mod.DEFAULT_DATA / rel).is_file() for rel in mod.SOURCE_SHA256):
+        pytest.skip(f"source data not found in {mod.DEFAULT_DATA}")
+    assert mod.main(["--verify"]) == 0
