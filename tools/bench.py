@@ -2,6 +2,9 @@
 
 Stages (issue 7):
 
+* ``compile`` — numba compile time of each kernel family from an empty cache, measured in
+  a subprocess (first call minus a warm call on tiny inputs); every other stage runs on
+  the warm on-disk cache.
 * ``sh`` — SH basis evaluation (``prt.sh.evaluate``), directions/s at orders 3, 5, 10;
   baseline: writing the same (N, C) float64 output array (the memory floor of the call).
 * ``project`` — lighting projection (``prt.envmap.project``) of 1024x512 and 4096x2048
@@ -25,8 +28,8 @@ separately as ``first_call_overhead_s`` and never enters a figure. ``ratio`` is 
 
 Usage::
 
-    python tools/bench.py [--quick] [--stages sh,project,precompute,shade,relight]
-                          [--repeat 5] [-o out/bench]
+    python tools/bench.py [--quick] [--stages compile,sh,project,precompute,shade,relight]
+                          [--repeat 7] [-o out/bench] [--readme README.md]
 
 ``--quick`` shrinks every problem (fewer directions, no 4096x2048 map, the decimated bunny
 at 64 samples, 100k vertices only, a 256x256 frame) so the suite runs in under a minute;
@@ -49,7 +52,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FULL_BUNNY = ROOT.parent / "shared" / "data" / "meshes" / "stanford-bunny.obj"
 SCENE_BUNNY = ROOT / "scenes" / "meshes" / "bunny.ply"
-STAGES = ("sh", "project", "precompute", "shade", "relight")
+STAGES = ("compile", "sh", "project", "precompute", "shade", "relight")
 
 
 # --------------------------------------------------------------------------- timing
@@ -87,6 +90,8 @@ class Report:
         if median_s is not None:
             rec["median_s"] = median_s
             rec["runs"] = len(runs) if runs else None
+            if runs:
+                rec["min_s"] = min(runs)
         if first_s is not None and median_s is not None:
             rec["first_call_overhead_s"] = max(0.0, first_s - median_s)
         rec.update(extra)
@@ -110,14 +115,70 @@ def fmt(x):
 # --------------------------------------------------------------------------- stages
 
 
+_COMPILE_PROBE = r"""
+import json, sys, time
+import numpy as np
+t0 = time.perf_counter()
+from prt import camera, envmap, sh, shade, transfer
+from prt.render import Renderer
+from types import SimpleNamespace
+out = {"import": time.perf_counter() - t0}
+
+def twice(name, fn):
+    t0 = time.perf_counter(); fn(); t1 = time.perf_counter(); fn(); t2 = time.perf_counter()
+    out[name] = (t1 - t0) - (t2 - t1)   # first call minus a warm call: the compile
+
+d = np.random.default_rng(0).normal(size=(64, 3)); d /= np.linalg.norm(d, axis=1)[:, None]
+twice("sh.evaluate", lambda: sh.evaluate(d, 5))
+env = envmap.from_array(np.ones((16, 32, 3), np.float32), "latlong")
+twice("envmap.project", lambda: envmap.project(env, 5))
+# a tetrahedron: the smallest closed mesh
+P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+N = P - P.mean(0); N /= np.linalg.norm(N, axis=1)[:, None]
+m = SimpleNamespace(positions=P, normals=N, faces=F, albedo=np.full((4, 3), 0.5),
+                    double_sided=np.zeros(4, bool))
+twice("transfer shadowed", lambda: transfer.compute(m, 5, "shadowed", samples=16))
+twice("transfer interreflected",
+      lambda: transfer.compute(m, 5, "interreflected", samples=16, bounces=1))
+T = np.ones((4, 25), np.float32)
+twice("shade", lambda: shade.shade(T, np.ones((25, 3)), np.ones(3)))
+cam = camera.Camera((0.3, 0.3, 3.0), (0.3, 0.3, 0.0), width=16, height=16)
+r = Renderer(cam, P, F, T, np.ones((4, 3)), spp=1)
+twice("render frame", lambda: r.frame(np.ones((25, 3))))
+json.dump(out, sys.stdout)
+"""
+
+
+def bench_compile(rep, quick, repeat):
+    """numba compile time of each kernel family, from an empty cache, in a subprocess.
+
+    The other stages run on the warm on-disk cache; their first calls only load it.
+    """
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        res = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], capture_output=True,
+                             text=True, env=env, cwd=ROOT, timeout=600)
+    if res.returncode != 0:
+        sys.exit(f"bench: compile probe failed:\n{res.stderr}")
+    for name, seconds in json.loads(res.stdout).items():
+        rep.add("compile", f"{name} (cold numba cache)" if name != "import" else
+                "import prt (cold numba cache)", seconds, "s")
+
+
 def bench_sh(rep, quick, repeat):
     from prt import sh
 
-    n = 65_536 if quick else 262_144
-    dirs = np.random.default_rng(0).normal(size=(n, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    big = np.random.default_rng(0).normal(size=(65_536 if quick else 1_048_576, 3))
+    big /= np.linalg.norm(big, axis=1, keepdims=True)
     for order in (3, 5, 10):
-        med, first, runs = timed(lambda o=order: sh.evaluate(dirs, o), repeat)
+        # Each timed call works for tens of ms; order 10 on fewer directions keeps the
+        # (N, 100) float64 output near 200 MB.
+        dirs = big if order < 10 else big[: len(big) // 4]
+        n = len(dirs)
+        med, first, runs = timed(lambda o=order, d=dirs: sh.evaluate(d, o), repeat)
         out = np.empty((n, order * order))
         base, _, _ = timed(lambda out=out: out.fill(1.0), repeat)
         rep.add("sh", f"evaluate order {order}, N={n}", n / med, "dirs/s", n / base,
@@ -136,19 +197,16 @@ def _synthetic_map(h, w):
 
 
 def bench_project(rep, quick, repeat):
-    from prt import envmap, exr
+    from prt import envmap
 
     sizes = [(512, 1024)] if quick else [(512, 1024), (2048, 4096)]
-    with tempfile.TemporaryDirectory() as tmp:
-        for h, w in sizes:
-            path = Path(tmp) / f"map_{w}x{h}.exr"
-            exr.write(path, _synthetic_map(h, w))
-            env = envmap.load(path, layout="latlong")
-            base, _, _ = timed(lambda env=env: float(np.sum(env.pixels)), repeat)
-            for order in (3, 5, 10):
-                med, first, runs = timed(lambda o=order, env=env: envmap.project(env, o), repeat)
-                rep.add("project", f"{w}x{h} order {order}", med * 1e3, "ms", base * 1e3,
-                        "np.sum(pixels)", med, first, runs, higher_is_better=False)
+    for h, w in sizes:
+        env = envmap.from_array(_synthetic_map(h, w), "latlong")
+        base, _, _ = timed(lambda env=env: float(np.sum(env.pixels)), repeat)
+        for order in (3, 5, 10):
+            med, first, runs = timed(lambda o=order, env=env: envmap.project(env, o), repeat)
+            rep.add("project", f"{w}x{h} order {order}", med * 1e3, "ms", base * 1e3,
+                    "np.sum(pixels)", med, first, runs, higher_is_better=False)
 
 
 def _embree_scene(vertices, faces):
@@ -172,73 +230,65 @@ def _cast(scene, origins, dirs, query, threads, chunk=1 << 16):
         list(pool.map(work, range(0, len(origins), chunk)))
 
 
-def _precompute_rays(mesh, samples, seed):
-    """The rays prt's precompute casts: per-vertex sample sets from prt.sampling, with the
-    origin offset along the normal by prt.constants' scale-aware epsilon (float32)."""
-    from prt import constants, sampling
+def _bunny(quick):
+    """The Stanford bunny as a transfer input: full resolution from shared/data when it is
+    there (the decimated scene mesh in --quick mode or without it), cleaned, smooth normals.
+    """
+    from types import SimpleNamespace
 
-    p, n = mesh.positions, mesh.normals
-    diag = float(np.linalg.norm(p.max(0) - p.min(0)))
-    eps = np.maximum(constants.RAY_OFFSET_FACTOR * diag,
-                     constants.RAY_OFFSET_FLOOR_ULPS * constants.FLOAT32_EPS
-                     * np.abs(p).max(axis=1))
-    origins = np.repeat((p + eps[:, None] * n).astype(np.float32), samples, axis=0)
-    dirs = np.concatenate([sampling.vertex_directions(n[v], v, samples, seed)
-                           for v in range(len(p))]).astype(np.float32)
-    return origins, dirs
+    from prt import mesh as prt_mesh
+
+    path = SCENE_BUNNY if quick or not FULL_BUNNY.is_file() else FULL_BUNNY
+    v, f = prt_mesh.load_mesh(path)
+    v, f, _ = prt_mesh.clean(v, f)
+    m = SimpleNamespace(positions=v, normals=prt_mesh.vertex_normals(v, f), faces=f,
+                        albedo=np.full(v.shape, 0.8), double_sided=np.zeros(len(f), bool))
+    return path, m
 
 
 def bench_precompute(rep, quick, repeat):
-    import numba
-
-    from prt import mesh as prt_mesh
     from prt import transfer
+    from prt.raycast import default_threads
 
-    path = SCENE_BUNNY if quick or not FULL_BUNNY.is_file() else FULL_BUNNY
+    path, bunny = _bunny(quick)
     samples = 64 if quick else 256
-    m = prt_mesh.load_mesh(path)
-    bunny = prt_mesh.clean(m) if hasattr(prt_mesh, "clean") else m
-    scene_mesh = transfer.single_object(bunny, albedo=(0.8, 0.8, 0.8))
-    V = len(scene_mesh.positions)
-    threads = numba.get_num_threads()
-    origins, dirs = _precompute_rays(scene_mesh, samples, seed=0)
+    V = len(bunny.positions)
+    threads = default_threads()
+    # The exact float32 rays the precompute casts (same directions, same origin offsets).
+    origins, dirs = transfer.vertex_rays(bunny, 0, V, samples, seed=0)
     n_rays = len(origins)
-    emb = _embree_scene(scene_mesh.positions, scene_mesh.faces)
-    name = f"{path.name} V={V}, {samples} spv"
+    emb = _embree_scene(bunny.positions, bunny.faces)
+    name = f"{path.name}, V={V}, {samples} rays/vertex"
     runs = max(1, repeat // 2)  # each run is seconds long
     occ, _, _ = timed(lambda: _cast(emb, origins, dirs, "OCCLUDED", threads), runs)
     hit, _, _ = timed(lambda: _cast(emb, origins, dirs, "INTERSECT", threads), runs)
-    rep.add("precompute", f"raw embreex OCCLUDED ({name})", n_rays / occ, "rays/s")
-    rep.add("precompute", f"raw embreex INTERSECT ({name})", n_rays / hit, "rays/s")
+    rep.add("precompute", f"raw embreex OCCLUDED ({name})", n_rays / occ, "rays/s",
+            median_s=occ)
+    rep.add("precompute", f"raw embreex INTERSECT ({name})", n_rays / hit, "rays/s",
+            median_s=hit)
     for mode, base, base_name in (("shadowed", n_rays / occ, "raw OCCLUDED"),
                                   ("interreflected", n_rays / hit, "raw INTERSECT")):
-        kw = {"bounces": 2} if mode == "interreflected" else {}
-        med, first, rr = timed(lambda mode=mode, kw=kw: transfer.compute(
-            scene_mesh, order=5, mode=mode, samples=samples, seed=0, **kw), runs)
+        med, first, rr = timed(lambda mode=mode: transfer.compute(
+            bunny, order=5, mode=mode, samples=samples, bounces=2, seed=0,
+            threads=threads), runs)
         rep.add("precompute", f"{mode} order 5 ({name})", n_rays / med, "rays/s", base,
                 base_name, med, first, rr, vertices=V, rays=n_rays)
 
 
-def _stream_kernel():
-    from numba import prange
+class _StreamRead:
+    """The streaming-read baseline: ``np.sum`` of the array's bytes viewed as uint64, one
+    contiguous slice per thread (numpy's integer sum is vectorised and releases the GIL;
+    on the development machine it reads faster than any numba loop without fastmath)."""
 
-    from prt._jit import pjit
+    def __init__(self, threads):
+        self.threads = threads
+        self.pool = ThreadPoolExecutor(threads)
 
-    @pjit
-    def stream(words, nchunks):
-        # Parallel streaming read of a uint64 view: the bandwidth ceiling of one pass.
-        n = words.shape[0]
-        acc = np.zeros(nchunks, dtype=np.uint64)
-        for c in prange(nchunks):
-            lo = c * n // nchunks
-            hi = (c + 1) * n // nchunks
-            s = np.uint64(0)
-            for i in range(lo, hi):
-                s += words[i]
-            acc[c] = s
-        return acc.sum()
-
-    return stream
+    def __call__(self, words):
+        step = -(-len(words) // self.threads)
+        parts = [words[i:i + step] for i in range(0, len(words), step)]
+        # int(): numpy's uint64 scalars warn when the (meaningless) sum wraps around.
+        return sum(int(x) for x in self.pool.map(np.sum, parts))
 
 
 def bench_shade(rep, quick, repeat):
@@ -246,8 +296,7 @@ def bench_shade(rep, quick, repeat):
 
     from prt import shade
 
-    stream = _stream_kernel()
-    nchunks = numba.get_num_threads()
+    stream = _StreamRead(numba.get_num_threads())
     C = 25
     light = np.random.default_rng(1).normal(size=(C, 3))
     for V in (100_000,) if quick else (100_000, 1_000_000):
@@ -260,7 +309,7 @@ def bench_shade(rep, quick, repeat):
                 words = T.reshape(-1).view(np.uint8)[: T.nbytes // 8 * 8].view(np.uint64)
                 med, first, runs = timed(
                     lambda T=T, a=albedo, o=out: shade.shade(T, light, a, o), repeat)
-                bmed, _, _ = timed(lambda w=words: stream(w, nchunks), repeat)
+                bmed, _, _ = timed(lambda w=words: stream(w), repeat)
                 kind = "scalar" if len(shape) == 2 else "per-channel"
                 case = f"{kind} {np.dtype(dtype).name} V={V // 1000}k"
                 rep.add("shade", case + " bytes/s", T.nbytes / med, "B/s", T.nbytes / bmed,
@@ -270,53 +319,48 @@ def bench_shade(rep, quick, repeat):
 
 
 def bench_relight(rep, quick, repeat):
-    from prt import camera, image, shade, transfer, vbuffer
-    from prt import mesh as prt_mesh
+    """A relit frame of the bunny: shade + interpolate (Renderer.frame, flat background)."""
+    from prt import camera, image, transfer
+    from prt.render import Renderer
 
-    path = SCENE_BUNNY if quick or not FULL_BUNNY.is_file() else FULL_BUNNY
+    path, bunny = _bunny(quick)
     size = 256 if quick else 512
-    m = prt_mesh.load_mesh(path)
-    bunny = prt_mesh.clean(m) if hasattr(prt_mesh, "clean") else m
-    scene_mesh = transfer.single_object(bunny, albedo=(0.8, 0.8, 0.8))
-    T = transfer.compute(scene_mesh, order=5, mode="unshadowed", samples=1, seed=0).coeffs
-    p = scene_mesh.positions
+    # Closed-form (unshadowed) transfer: a frame's cost does not depend on the values.
+    T = transfer.compute(bunny, order=5, mode="unshadowed").coeffs
+    p = bunny.positions
     centre = (p.min(0) + p.max(0)) / 2
     extent = float(np.linalg.norm(p.max(0) - p.min(0)))
-    cam = camera.Camera(tuple(centre + [0.0, 0.2 * extent, 1.6 * extent]), tuple(centre),
+    cam = camera.Camera(tuple(centre + [0.0, 0.25 * extent, 1.6 * extent]), tuple(centre),
                         vfov=35.0, width=size, height=size)
-    vb = vbuffer.VisibilityBuffer(cam, scene_mesh.positions, scene_mesh.faces, spp=4)
+    renderer = Renderer(cam, p, bunny.faces, T, bunny.albedo, spp=4)
     light = np.random.default_rng(3).normal(size=(25, 3)) * 0.3
     light[0] = 3.0
-    albedo = np.ascontiguousarray(scene_mesh.albedo, dtype=np.float32)
-    radiance = np.empty((len(p), 3), dtype=np.float32)
+    buf = np.empty((size, size, 3), np.float32)
 
     def frame():
-        shade.shade(T, light, albedo, radiance)
-        return vb.interpolate(radiance)
+        return renderer.frame(light, out=buf)
 
     with tempfile.TemporaryDirectory() as tmp:
         png = Path(tmp) / "frame.png"
 
         def frame_png():
-            image.write_png(png, frame())
+            image.write_png(png, image.to_display(frame()))
 
-        smed, _, _ = timed(lambda: shade.shade(T, light, albedo, radiance), repeat)
+        smed, _, _ = timed(lambda: renderer.vertex_radiance(light), repeat)
         med, first, runs = timed(frame, repeat)
         pmed, pfirst, pruns = timed(frame_png, repeat)
-    case = f"{size}x{size} V={len(p) // 1000}k order 5"
-    rep.add("relight", f"frame (shade+interpolate) {case}", 1 / med, "frames/s", 1 / smed,
-            "shade alone", med, first, runs)
-    rep.add("relight", f"frame + PNG encode {case}", 1 / pmed, "frames/s", 1 / med,
-            "frame without PNG", pmed, pfirst, pruns)
-
-
-# --------------------------------------------------------------------------- output
+    case = f"{size}x{size}, {path.name} V={len(p)}, order 5, 4 spp"
+    rep.add("relight", f"frame (shade+interpolate), {case}", 1 / med, "frames/s", 1 / smed,
+            "shade alone", med, first, runs, ms_per_frame=med * 1e3)
+    rep.add("relight", f"frame + PNG encode, {case}", 1 / pmed, "frames/s", 1 / med,
+            "frame without PNG", pmed, pfirst, pruns, ms_per_frame=pmed * 1e3)
 
 
 def markdown(records, meta):
     lines = [f"prt {meta['prt_version']} on {meta['machine']}, {meta['threads']} threads, "
              f"numpy {meta['numpy']}, numba {meta['numba']}"
-             + (" (--quick)" if meta["quick"] else ""), "",
+             + (" (--quick)" if meta["quick"] else "")
+             + f", load average {meta['loadavg_start']} -> {meta['loadavg_end']}", "",
              "| stage | case | figure | baseline | ratio | first-call overhead |",
              "|---|---|---|---|---|---|"]
     for r in records:
@@ -328,6 +372,44 @@ def markdown(records, meta):
     return "\n".join(lines) + "\n"
 
 
+README_START = "<!-- bench:start -->"
+README_END = "<!-- bench:end -->"
+
+
+def readme_table(records, meta):
+    """The README's performance table: one row per figure with its baseline and ratio."""
+    lines = [f"*{meta['date'][:10]}, prt {meta['prt_version']}, {meta['threads']} threads, "
+             f"numpy {meta['numpy']}, numba {meta['numba']}, median of {meta['repeat']} runs "
+             f"(precompute: {max(1, meta['repeat'] // 2)}), 1-minute load average "
+             f"{meta['loadavg_start']} at the start, {meta['loadavg_end']} at the end*", "",
+             "| stage | case | figure | baseline (same run) | ratio |", "|---|---|---|---|---|"]
+    for r in records:
+        if r["stage"] == "shade" and r["unit"] == "ms":
+            continue  # the ms/frame figure is in the bytes/s row
+        figure = f"{fmt(r['value'])} {r['unit']}"
+        if "ms_per_frame" in r:
+            figure += f" ({r['ms_per_frame']:.2f} ms)"
+        base = f"{fmt(r['baseline'])} {r['unit']}, {r['baseline_name']}" if "baseline" in r else ""
+        ratio = f"{r['ratio']:.2f}" if "ratio" in r else ""
+        lines.append(f"| {r['stage']} | {r['case']} | {figure} | {base} | {ratio} |")
+    over = sorted(((r.get("first_call_overhead_s", 0.0), r["stage"]) for r in records),
+                  reverse=True)
+    lines += ["", f"First-call overhead (numba compile or cache load, left out of every "
+              f"figure): up to {over[0][0]:.2f} s ({over[0][1]})."]
+    return "\n".join(lines)
+
+
+def update_readme(path: Path, records, meta):
+    text = path.read_text()
+    a, b = text.find(README_START), text.find(README_END)
+    if a < 0 or b < a:
+        sys.exit(f"bench: {path} has no {README_START} ... {README_END} block")
+    new = text[: a + len(README_START)] + "\n" + readme_table(records, meta) + "\n" + text[b:]
+    from prt.atomic import write_text
+
+    write_text(path, new)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small problems, under a minute")
@@ -335,6 +417,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per figure")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "out" / "bench",
                     help="folder for bench.json and bench.md")
+    ap.add_argument("--readme", type=Path, default=None,
+                    help="also rewrite the performance block of this README")
     args = ap.parse_args(argv)
     stages = [s.strip() for s in args.stages.split(",") if s.strip()]
     unknown = sorted(set(stages) - set(STAGES))
@@ -354,16 +438,22 @@ def main(argv=None) -> int:
             "threads": numba.get_num_threads(), "numpy": np.__version__,
             "numba": numba.__version__, "python": platform.python_version(),
             "quick": args.quick, "repeat": repeat,
-            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            # Other processes on a shared machine stall parallel kernels (a thread waits a
+            # scheduler slice for its partner): the load average says how quiet it was.
+            "loadavg_start": round(os.getloadavg()[0], 2)}
     rep = Report()
     t0 = time.perf_counter()
     for stage in stages:
         print(f"[{stage}]", flush=True)
         globals()[f"bench_{stage}"](rep, args.quick, repeat)
     meta["total_s"] = time.perf_counter() - t0
+    meta["loadavg_end"] = round(os.getloadavg()[0], 2)
     write_text(args.output / "bench.json",
                json.dumps({"meta": meta, "records": rep.records}, indent=2) + "\n")
     write_text(args.output / "bench.md", markdown(rep.records, meta))
+    if args.readme:
+        update_readme(args.readme, rep.records, meta)
     print(f"wrote {args.output / 'bench.json'} and {args.output / 'bench.md'} "
           f"({meta['total_s']:.0f} s)")
     return 0

@@ -23,7 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 IMAGES = ROOT / "docs" / "images"
 #: Scenes of scenes.png, each with the display exposure (stops) that suits its lighting.
-OTHER_SCENES = (("armadillo", -1.0), ("cornell", 0.5), ("teapot", 0.0))
+OTHER_SCENES = (("armadillo", -1.0), ("cornell", -0.5), ("teapot", 0.0))
 
 
 def cli(*argv):

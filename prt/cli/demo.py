@@ -288,6 +288,10 @@ def run(args):
                                    exposure=exposure, fps=args.fps, base_rotation=q)
         finally:
             log.setLevel(level)
+        # A previous, longer run left more frames: drop them so the folder is one sequence.
+        for stale in (out_dir / "relight").glob("frame_*.png"):
+            if stale not in anim.frames:
+                stale.unlink()
     t_end = time.perf_counter()
 
     if not args.quiet:
@@ -295,9 +299,11 @@ def run(args):
         cached = [m for m in MODES if computed[m] is None]
         print(f"prt demo: {sc.path.name}, {first.positions.shape[0]} vertices, "
               f"{first.faces.shape[0]} faces, order {st.order}, {samples} rays/vertex")
-        print(f"  transfer   {cache_dir}/ ("
-              + (f"cached: {', '.join(cached)}; " if cached else "")
-              + f"{pre:.1f} s precompute, {t_pre - t_start:.1f} s with loading)")
+        done = [m for m in MODES if computed[m] is not None]
+        parts = ([f"{', '.join(done)} computed in {pre:.1f} s"] if done else []) + \
+                ([f"{', '.join(cached)} cached"] if cached else [])
+        print(f"  transfer   {cache_dir}/ ({'; '.join(parts)}; {t_pre - t_start:.1f} s "
+              "with scene loading)")
         print(f"  images     {out_dir}/{{{','.join(MODES)}}}.{{png,exr}} "
               f"({camera.width}x{camera.height}, exposure {exposure:+.2f} EV)")
         print(f"  sheet      {sheet}")
