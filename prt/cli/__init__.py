@@ -16,7 +16,7 @@ from prt import __version__
 from prt.errors import PrtError
 
 #: Subcommand modules, in the order ``prt --help`` lists them (pipeline order).
-COMMANDS = ("precompute", "light", "render", "relight", "demo", "plot")
+COMMANDS = ("precompute", "light", "render", "relight", "demo")
 
 log = logging.getLogger("prt")
 
