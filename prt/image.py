@@ -188,7 +188,7 @@ def decode_srgb(v):
     return np.where(v <= 0.04045, v / 12.92, np.power((v + 0.055) / 1.055, 2.4))
 
 
-def to_display(image, exposure=0.0, tonemap="none", dither=False, seed=0):
+def to_display(image, exposure=0.0, tonemap="none", dither=False, seed=0, alpha=None):
     """Encode linear radiance for display: exposure, tone map, sRGB, 8 bits.
 
     Parameters
@@ -203,12 +203,26 @@ def to_display(image, exposure=0.0, tonemap="none", dither=False, seed=0):
         Add seeded triangular noise of +-1 code value before rounding.
     seed : int
         Seed of the dither noise (the same seed gives the same bytes).
+    alpha : (H, W) float array in [0, 1], optional
+        Coverage. ``image`` is then taken as premultiplied (colour times coverage over a
+        black background, as ``prt.vbuffer`` resolves it): the colour is divided by alpha
+        where alpha > 0 before encoding, and alpha becomes the fourth (linear, straight)
+        channel, as PNG expects.
 
     Returns
     -------
-    (H, W, 3) uint8 ndarray, sRGB-encoded.
+    (H, W, 3) uint8 ndarray, sRGB-encoded; (H, W, 4) RGBA with ``alpha``.
     """
     img = _check_image(image)
+    if alpha is not None:
+        a = np.asarray(alpha, dtype=np.float64)
+        if a.shape != img.shape[:2] or not np.all((a >= 0) & (a <= 1)):
+            raise PrtError(f"alpha must be an {img.shape[:2]} array in [0, 1], got shape "
+                           f"{a.shape}")
+        straight = np.where(a[..., None] > 0, img / np.maximum(a, 1e-30)[..., None], 0.0)
+        rgb = to_display(straight.astype(np.float32), exposure, tonemap, dither, seed)
+        a8 = np.floor(255.0 * a + 0.5).astype(np.uint8)
+        return np.concatenate([rgb, a8[..., None]], axis=2)
     if dither:
         rng = np.random.default_rng(seed)
         # TPDF: the sum of two independent uniforms on [-0.5, 0.5).
@@ -220,8 +234,12 @@ def to_display(image, exposure=0.0, tonemap="none", dither=False, seed=0):
     return out
 
 
-def write_png(path, pixels) -> None:
-    """Write an 8-bit sRGB image (H, W, 3) or RGBA (H, W, 4) uint8 as PNG, atomically."""
+def write_png(path, pixels, compress_level=6) -> None:
+    """Write an 8-bit sRGB image (H, W, 3) or RGBA (H, W, 4) uint8 as PNG, atomically.
+
+    ``compress_level`` is zlib's 0-9: 6 (the default) for single images; frame sequences
+    use 1, about 3x faster to encode for files about a quarter larger.
+    """
     from PIL import Image  # Pillow is only needed for PNG output
 
     px = np.asarray(pixels)
@@ -231,7 +249,7 @@ def write_png(path, pixels) -> None:
     img = Image.fromarray(np.ascontiguousarray(px), "RGB" if px.shape[2] == 3 else "RGBA")
     try:
         with atomic_path(path) as tmp:
-            img.save(tmp, format="PNG")
+            img.save(tmp, format="PNG", compress_level=int(compress_level))
     except OSError as exc:
         raise PrtError(f"cannot write PNG '{path}': {exc}") from None
 
@@ -255,19 +273,23 @@ def write_exr(path, image, attrs=None) -> None:
     exr.write(path, img.astype(np.float32, copy=False), attrs)
 
 
-def save(path, image, exposure=0.0, tonemap="none", dither=False, seed=0):
+def save(path, image, exposure=0.0, tonemap="none", dither=False, seed=0, alpha=None):
     """Write ``image`` by extension: ``.exr`` linear and unscaled, ``.png`` for display.
 
     Parameters
     ----------
     path : str or Path, ending in .png or .exr (case-insensitive)
     image : (H, W, 3) float array, linear radiance
-    exposure, tonemap, dither, seed : see :func:`to_display` (PNG only)
+    exposure, tonemap, dither, seed, alpha : see :func:`to_display` (PNG only; EXR output
+        is RGB, so ``alpha`` is refused there)
     """
     suffix = Path(path).suffix.lower()
     if suffix == ".exr":
+        if alpha is not None:
+            raise PrtError(f"'{path}': EXR output is RGB only; a transparent background "
+                           "needs .png")
         write_exr(path, image)
     elif suffix == ".png":
-        write_png(path, to_display(image, exposure, tonemap, dither, seed))
+        write_png(path, to_display(image, exposure, tonemap, dither, seed, alpha))
     else:
         raise PrtError(f"output '{path}' must end in .png or .exr, got '{suffix or 'no extension'}'")

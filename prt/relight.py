@@ -222,19 +222,25 @@ def animate(renderer, lights, orientations, weights, out_dir, background=None,
     anim = Animation()
     buf = np.empty(renderer.shape + (3,), np.float32)
     pictures = []
+    # A transparent background gives RGBA frames (alpha = coverage); GIF has no partial
+    # transparency, so its frames stay composited over black.
+    alpha = None
+    if background is not None and background.kind == "transparent":
+        alpha = renderer.vbuffer.alpha
     t_start = time.perf_counter()
     for k in range(q.shape[0]):
         t0 = time.perf_counter()
         L = blend(lights, w[k])
         rot = rotation.quat_mul(q[k], base)
         img = renderer.frame(L, rotation=rot, background=background, weights=w[k], out=buf)
-        display = image.to_display(img, exposure, tonemap)
+        display = image.to_display(img, exposure, tonemap, alpha=alpha)
         t1 = time.perf_counter()
         path = out_dir / f"frame_{k:04d}.png"
-        image.write_png(path, display)
+        image.write_png(path, display, compress_level=1)  # fast zlib: frames are many
         t2 = time.perf_counter()
         if gif:
-            pictures.append(display)
+            pictures.append(display if alpha is None else image.to_display(img, exposure,
+                                                                            tonemap))
         tm = renderer.timings
         # Shading: the time to the shaded vertices (the coefficient rotation included);
         # image: everything else up to the 8-bit frame.

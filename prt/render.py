@@ -21,13 +21,50 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import prange
 
 from prt import sh
+from prt._jit import pjit
 from prt.errors import PrtError
 from prt.shade import shade
 from prt.vbuffer import DEFAULT_SPP, VisibilityBuffer
 
 __all__ = ["Renderer", "Background", "fit_order"]
+
+
+# The two per-frame background products below are small numba kernels rather than numpy
+# matmuls: BLAS (OpenBLAS) keeps its worker threads spinning after each call, and they then
+# steal the second core from the parallel shading kernel that follows (measured: shading
+# 0.3 ms -> 3 ms per frame at 35k vertices).
+
+
+@pjit
+def _sh_background_kernel(Y, L, rows, out):
+    """out[rows[p], c] = sum_i Y[p, i] L[i, c]: the SH reconstruction at direction p."""
+    N, C = Y.shape
+    for p in prange(N):
+        r = 0.0
+        g = 0.0
+        b = 0.0
+        for i in range(C):
+            y = np.float64(Y[p, i])
+            r += y * L[i, 0]
+            g += y * L[i, 1]
+            b += y * L[i, 2]
+        out[rows[p], 0] = r
+        out[rows[p], 1] = g
+        out[rows[p], 2] = b
+
+
+@pjit
+def _inverse_rotate_kernel(d, R, out):
+    """out[p] = R^T d[p] = R^-1 d[p] for a rotation matrix R (3, 3)."""
+    for p in prange(d.shape[0]):
+        x = d[p, 0]
+        y = d[p, 1]
+        z = d[p, 2]
+        for k in range(3):
+            out[p, k] = R[0, k] * x + R[1, k] * y + R[2, k] * z
 
 
 def fit_order(light, n_coeffs):
@@ -53,11 +90,12 @@ class Background:
 
     Attributes
     ----------
-    kind : {"envmap", "sh", "color"}
+    kind : {"envmap", "sh", "color", "transparent"}
         ``"envmap"``: the map's pixels (bilinear) toward each pixel-centre view
         direction, rotated like the lighting; ``"sh"``: the reconstruction of the frame's
         lighting coefficients (all of their bands) in that direction; ``"color"``: a flat
-        colour.
+        colour; ``"transparent"``: black, with the coverage (``vbuffer.alpha``) meant as
+        the image's alpha (premultiplied colour, see ``prt.image.to_display``).
     color : (3,) linear RGB for ``"color"``
     envmaps : tuple of prt.envmap.EnvMap for ``"envmap"``; several are blended with the
         frame's cross-fade weights
@@ -68,8 +106,11 @@ class Background:
     envmaps: tuple = ()
 
     def __post_init__(self):
-        if self.kind not in ("envmap", "sh", "color"):
-            raise PrtError(f"background must be 'envmap', 'sh' or a colour, got {self.kind!r}")
+        if self.kind not in ("envmap", "sh", "color", "transparent"):
+            raise PrtError(f"background must be 'envmap', 'sh', 'transparent' or a colour, "
+                           f"got {self.kind!r}")
+        if self.kind == "transparent":
+            object.__setattr__(self, "color", (0.0, 0.0, 0.0))
         c = np.asarray(self.color, dtype=np.float64)
         if c.shape != (3,) or not np.all(np.isfinite(c)):
             raise PrtError(f"background colour must be 3 finite numbers, got {self.color!r}")
@@ -80,9 +121,10 @@ class Background:
 
     @classmethod
     def parse(cls, text, envmaps=()):
-        """From a command-line value: ``envmap``, ``sh``, ``black``, ``white`` or ``R,G,B``."""
+        """From a command-line value: ``envmap``, ``sh``, ``transparent``, ``black``,
+        ``white``, ``grey`` or ``R,G,B`` (linear)."""
         t = str(text).strip().lower()
-        if t in ("envmap", "sh"):
+        if t in ("envmap", "sh", "transparent"):
             return cls(t, envmaps=envmaps)
         named = {"black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0), "grey": (0.18,) * 3,
                  "gray": (0.18,) * 3}
@@ -93,8 +135,8 @@ class Background:
         except ValueError:
             rgb = ()
         if len(rgb) != 3:
-            raise PrtError(f"--background must be envmap, sh, black, white, grey or R,G,B "
-                           f"(linear), got {text!r}")
+            raise PrtError(f"--background must be envmap, sh, transparent, black, white, "
+                           f"grey or R,G,B (linear), got {text!r}")
         return cls("color", rgb)
 
 
@@ -143,7 +185,10 @@ class Renderer:
         self.scene = RayScene(positions, self.faces) if scene is None else scene
         self.vbuffer = VisibilityBuffer.trace(camera, self.scene, spp)
         self._radiance = np.empty((V, 3), np.float32)
-        self._basis = {}  # SH order -> (H*W, C) float32 basis at the view directions
+        self._basis = {}  # SH order -> (N, C) float32 basis at the background directions
+        # Pixels where the background shows (some sample misses): the only ones whose
+        # background is computed, since it is weighted by 1 - alpha.
+        self._open = np.flatnonzero(self.vbuffer.alpha.ravel() < 1.0)
         self.timings = {}
 
     @classmethod
@@ -163,37 +208,45 @@ class Renderer:
 
     def _sh_basis(self, order):
         if order not in self._basis:
-            d = self.vbuffer.directions.reshape(-1, 3)
+            d = self.vbuffer.directions.reshape(-1, 3)[self._open]
             self._basis[order] = sh.evaluate(d, order).astype(np.float32)
         return self._basis[order]
 
     def background(self, bg, light, rotation=None, weights=None):
         """Background image (H, W, 3) float32, or a (3,) colour for a flat one.
 
+        Only pixels that some sample misses are computed; fully covered pixels hold 0.
+
         ``light`` is the frame's (already rotated) lighting for ``"sh"``; ``rotation``
         (the frame's lighting rotation R) and ``weights`` (cross-fade weights, one per
         envmap) apply to ``"envmap"``.
         """
         H, W = self.shape
-        if bg.kind == "color":
+        if bg.kind in ("color", "transparent"):
             return np.asarray(bg.color, np.float32)
         if bg.kind == "sh":
-            light = np.asarray(light, dtype=np.float64)
+            light = np.ascontiguousarray(light, dtype=np.float64)
             Y = self._sh_basis(sh.order_of(light.shape[0]))
-            return (Y @ light.astype(np.float32)).reshape(H, W, 3)
+            out = np.zeros((H * W, 3), np.float32)
+            _sh_background_kernel(Y, light, self._open, out)
+            return out.reshape(H, W, 3)
         from prt import envmap as em
         from prt.rotation import as_matrix
 
-        d = self.vbuffer.directions.reshape(-1, 3)
-        if rotation is not None:
-            d = d @ as_matrix(rotation)  # rows of R^T d = R^-1 d: where the map is read
+        d = self.vbuffer.directions.reshape(-1, 3)[self._open]
+        if rotation is not None:  # the map is read at R^-1 d
+            rd = np.empty_like(d)
+            _inverse_rotate_kernel(d, np.ascontiguousarray(as_matrix(rotation)), rd)
+            d = rd
         w = np.ones(1) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.shape != (len(bg.envmaps),):
             raise PrtError(f"{len(bg.envmaps)} background envmaps but {w.shape} weights")
-        out = np.zeros((d.shape[0], 3), np.float32)
+        seen = np.zeros((d.shape[0], 3), np.float32)
         for m, wm in zip(bg.envmaps, w, strict=True):
-            if wm != 0.0:
-                out += np.float32(wm) * em.lookup(m, d)
+            if wm != 0.0 and d.shape[0]:
+                seen += np.float32(wm) * em.lookup(m, d)
+        out = np.zeros((H * W, 3), np.float32)
+        out[self._open] = seen
         return out.reshape(H, W, 3)
 
     def frame(self, light, rotation=None, background=None, weights=None, out=None):

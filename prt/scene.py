@@ -99,6 +99,18 @@ class SceneMesh:
     double_sided : (F,) bool, the face's object flag
     names : list of str, object names (the ground plane is "ground", last)
     reports : list of prt.mesh.CleanReport, one per mesh object
+    face_twin : (F,) int32, the face on the other side of the same triangle, -1 for a
+        single-sided face (set in both directions: face_twin[face_twin[f]] == f)
+    n_traced_faces : int, faces[:n_traced_faces] are the original faces, the only ones
+        put into Embree; faces[n_traced_faces:] are twins (see :func:`with_twins`)
+
+    A double-sided object is stored as two one-sided layers: every vertex of it has a
+    twin (same position, albedo and object id, negated normal), stored after all the
+    original vertices, and every face (a, b, c) a twin (a', c', b') over the twin vertices,
+    so each side carries its own transfer. A ray or camera hit on the back of traced
+    face f with ``face_twin[f] >= 0`` shades with face ``face_twin[f]``, its
+    barycentrics remapped for the reversed winding: weights (1-u-v, u, v) on (a, b, c)
+    are weights (1-u-v, v, u) on (a', c', b'). Defaults (None) mean no twins.
     """
 
     positions: np.ndarray
@@ -109,6 +121,47 @@ class SceneMesh:
     double_sided: np.ndarray
     names: list = field(default_factory=list)
     reports: list = field(default_factory=list)
+    face_twin: np.ndarray | None = None
+    n_traced_faces: int | None = None
+
+    def __post_init__(self):
+        F = np.shape(self.faces)[0]
+        if self.face_twin is None:
+            self.face_twin = np.full(F, -1, dtype=np.int32)
+        if self.n_traced_faces is None:
+            self.n_traced_faces = F
+
+
+def with_twins(mesh: SceneMesh) -> SceneMesh:
+    """``mesh`` with a twin layer for its double-sided faces (see :class:`SceneMesh`).
+
+    Every vertex used by a double-sided face is copied (same position, albedo, object
+    id; negated normal) after the existing vertices, and every double-sided face
+    (a, b, c) gets a twin (a', c', b') after the existing faces. Existing indices do not
+    change. A mesh that already has twins is returned unchanged.
+    """
+    if np.any(np.asarray(mesh.face_twin) >= 0) or not np.any(mesh.double_sided):
+        return mesh
+    F = np.asarray(mesh.faces)
+    V = mesh.positions.shape[0]
+    two = np.flatnonzero(mesh.double_sided)
+    src = np.unique(F[two])  # the vertices to copy, in index order
+    new_index = np.full(V, -1, dtype=np.int64)
+    new_index[src] = V + np.arange(src.shape[0])
+    tf = new_index[F[two]][:, [0, 2, 1]]  # reversed winding: the normal flips
+    n_f = F.shape[0]
+    face_twin = np.full(n_f + two.shape[0], -1, dtype=np.int32)
+    face_twin[two] = n_f + np.arange(two.shape[0])
+    face_twin[n_f:] = two
+    return SceneMesh(
+        positions=np.concatenate([mesh.positions, mesh.positions[src]]),
+        normals=np.concatenate([mesh.normals, -mesh.normals[src]]),
+        faces=np.concatenate([F, tf]).astype(F.dtype),
+        albedo=np.concatenate([mesh.albedo, mesh.albedo[src]]),
+        object_id=np.concatenate([mesh.object_id, mesh.object_id[src]]),
+        double_sided=np.concatenate([mesh.double_sided, np.ones(two.shape[0], bool)]),
+        names=list(mesh.names), reports=list(mesh.reports), face_twin=face_twin,
+        n_traced_faces=n_f)
 
 
 @dataclass(frozen=True)
@@ -126,7 +179,8 @@ class Scene:
     hash: str
 
     def build(self) -> SceneMesh:
-        """Load, clean and transform every object into one :class:`SceneMesh`."""
+        """Load, clean and transform every object into one :class:`SceneMesh`, with a
+        twin layer for the double-sided ones (:func:`with_twins`)."""
         parts = []
         reports = []
         for obj in self.objects:
@@ -154,11 +208,11 @@ class Scene:
             D.append(np.full(f.shape[0], two, dtype=bool))
             offset += v.shape[0]
         names = [o.name for o in self.objects] + (["ground"] if self.ground else [])
-        return SceneMesh(
+        return with_twins(SceneMesh(
             positions=np.concatenate(P), normals=np.concatenate(N),
             faces=np.concatenate(F).astype(np.int64),
             albedo=np.concatenate(A).astype(np.float32), object_id=np.concatenate(I),
-            double_sided=np.concatenate(D), names=names, reports=reports)
+            double_sided=np.concatenate(D), names=names, reports=reports))
 
 
 # ----------------------------------------------------------------------- parsing

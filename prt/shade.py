@@ -14,10 +14,10 @@ The work is memory-bound by design: each transfer value is read exactly once, in
 order, and used for 3 (scalar) or 1 (per-channel) multiply-adds. The scalar kernels copy
 tiles of 64 vertices into a transposed L1 buffer so that the multiply-adds run across
 vertices in SIMD lanes; without that (no fastmath, so no reassociated sums) the scalar
-case is bound by arithmetic, not memory. Transfer may be stored as
-float32 or float16 (half the bytes). numba has no float16 type on the CPU, so float16
-transfer is passed to the kernels as its raw uint16 bits and decoded arithmetically
-(``_half``), exactly, with no table.
+case is bound by arithmetic, not memory. Transfer may be stored as float32 or float16
+(half the bytes). numba has no float16 type on the CPU, so float16 transfer is passed to
+the kernels as its raw uint16 bits and decoded exactly through a 65536-entry table
+(``_HALF_TABLE``).
 
 Sums are accumulated in float64, so a float16 transfer loses nothing beyond its storage
 rounding and no realistic lighting overflows. The public :func:`shade` validates; the
@@ -48,8 +48,22 @@ _TILE = 64
 
 
 @jit
+def _store(out, v, albedo, r, g, b):
+    """out[v] = albedo[v]/pi * (r, g, b) in float32; returns 1 if any result is non-finite."""
+    x = np.float32(albedo[v, 0] * _INV_PI * r)
+    y = np.float32(albedo[v, 1] * _INV_PI * g)
+    z = np.float32(albedo[v, 2] * _INV_PI * b)
+    out[v, 0] = x
+    out[v, 1] = y
+    out[v, 2] = z
+    return 0 if (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) else 1
+
+
+@jit
 def _tile_dot(tile, L, albedo, v0, n, acc, out):
     """out[v0:v0+n] = albedo/pi * (tile^T L) for one tile; tile is (C, _TILE) float64.
+
+    Returns the number of vertices whose result is non-finite.
 
     The innermost loop runs over the tile's vertices, which are independent, so it
     vectorises without reassociating any sum (kernels are compiled without fastmath).
@@ -69,19 +83,22 @@ def _tile_dot(tile, L, albedo, v0, n, acc, out):
             acc[0, k] += t * l0
             acc[1, k] += t * l1
             acc[2, k] += t * l2
+    bad = 0
     for k in range(n):
-        v = v0 + k
-        out[v, 0] = albedo[v, 0] * _INV_PI * acc[0, k]
-        out[v, 1] = albedo[v, 1] * _INV_PI * acc[1, k]
-        out[v, 2] = albedo[v, 2] * _INV_PI * acc[2, k]
+        bad += _store(out, v0 + k, albedo, acc[0, k], acc[1, k], acc[2, k])
+    return bad
 
 
 @pjit
 def _shade_scalar_f32(T, L, albedo, nchunks, out):
-    """Scalar float32 transfer (V, C): tiles of _TILE vertices, transposed into L1."""
+    """Scalar float32 transfer (V, C): tiles of _TILE vertices, transposed into L1.
+
+    Every kernel returns the number of vertices whose result is non-finite.
+    """
     V, C = T.shape
     ntiles = (V + _TILE - 1) // _TILE
     per = (ntiles + nchunks - 1) // nchunks
+    bad = 0
     for chunk in prange(nchunks):
         tile = np.zeros((C, _TILE))
         acc = np.empty((3, _TILE))
@@ -91,7 +108,8 @@ def _shade_scalar_f32(T, L, albedo, nchunks, out):
             for k in range(n):
                 for i in range(C):
                     tile[i, k] = T[v0 + k, i]
-            _tile_dot(tile, L, albedo, v0, n, acc, out)
+            bad += _tile_dot(tile, L, albedo, v0, n, acc, out)
+    return bad
 
 
 @pjit
@@ -100,6 +118,7 @@ def _shade_scalar_f16(T, L, albedo, table, nchunks, out):
     V, C = T.shape
     ntiles = (V + _TILE - 1) // _TILE
     per = (ntiles + nchunks - 1) // nchunks
+    bad = 0
     for chunk in prange(nchunks):
         tile = np.zeros((C, _TILE))
         acc = np.empty((3, _TILE))
@@ -109,13 +128,15 @@ def _shade_scalar_f16(T, L, albedo, table, nchunks, out):
             for k in range(n):
                 for i in range(C):
                     tile[i, k] = table[T[v0 + k, i]]
-            _tile_dot(tile, L, albedo, v0, n, acc, out)
+            bad += _tile_dot(tile, L, albedo, v0, n, acc, out)
+    return bad
 
 
 @pjit
 def _shade_channel_f32(T, L, albedo, out):
     """Per-channel float32 transfer (V, C, 3): three independent sums per vertex."""
     V, C, _ = T.shape
+    bad = 0
     for v in prange(V):
         r = 0.0
         g = 0.0
@@ -124,15 +145,15 @@ def _shade_channel_f32(T, L, albedo, out):
             r += np.float64(T[v, i, 0]) * L[i, 0]
             g += np.float64(T[v, i, 1]) * L[i, 1]
             b += np.float64(T[v, i, 2]) * L[i, 2]
-        out[v, 0] = albedo[v, 0] * _INV_PI * r
-        out[v, 1] = albedo[v, 1] * _INV_PI * g
-        out[v, 2] = albedo[v, 2] * _INV_PI * b
+        bad += _store(out, v, albedo, r, g, b)
+    return bad
 
 
 @pjit
 def _shade_channel_f16(T, L, albedo, table, out):
     """Per-channel float16 transfer given as uint16 bits (V, C, 3)."""
     V, C, _ = T.shape
+    bad = 0
     for v in prange(V):
         r = 0.0
         g = 0.0
@@ -141,9 +162,8 @@ def _shade_channel_f16(T, L, albedo, table, out):
             r += np.float64(table[T[v, i, 0]]) * L[i, 0]
             g += np.float64(table[T[v, i, 1]]) * L[i, 1]
             b += np.float64(table[T[v, i, 2]]) * L[i, 2]
-        out[v, 0] = albedo[v, 0] * _INV_PI * r
-        out[v, 1] = albedo[v, 1] * _INV_PI * g
-        out[v, 2] = albedo[v, 2] * _INV_PI * b
+        bad += _store(out, v, albedo, r, g, b)
+    return bad
 
 
 def transfer_bytes(transfer) -> int:
@@ -196,10 +216,11 @@ def shade(transfer, light, albedo, out=None):
 
     Notes
     -----
-    Finiteness of ``transfer`` and ``albedo`` is checked on the output: any NaN or Inf in
-    a vertex's transfer or albedo makes that vertex's result non-finite (Inf * 0 is NaN),
-    so checking the (V, 3) result proves the (V, C) input clean without a second pass
-    over it (which would double the cost of this memory-bound call).
+    Finiteness of ``transfer`` and ``albedo`` is checked on the output, inside the
+    kernels as each result is stored: any NaN or Inf in a vertex's transfer or albedo
+    makes that vertex's result non-finite (Inf * 0 is NaN), so counting non-finite
+    results proves the (V, C) input clean without a second pass over it (which would
+    double the cost of this memory-bound call).
     """
     _check_transfer(transfer)
     V, C = transfer.shape[:2]
@@ -226,16 +247,17 @@ def shade(transfer, light, albedo, out=None):
     # slower (each allocates its tile).
     nchunks = max(1, min(numba.get_num_threads(), (V + _TILE - 1) // _TILE))
     if transfer.ndim == 2 and transfer.dtype == np.float32:
-        _shade_scalar_f32(transfer, light, albedo, nchunks, out)
+        bad = _shade_scalar_f32(transfer, light, albedo, nchunks, out)
     elif transfer.ndim == 2:
-        _shade_scalar_f16(transfer.view(np.uint16), light, albedo, _HALF_TABLE, nchunks, out)
+        bad = _shade_scalar_f16(transfer.view(np.uint16), light, albedo, _HALF_TABLE,
+                                nchunks, out)
     elif transfer.dtype == np.float32:
-        _shade_channel_f32(transfer, light, albedo, out)
+        bad = _shade_channel_f32(transfer, light, albedo, out)
     else:
-        _shade_channel_f16(transfer.view(np.uint16), light, albedo, _HALF_TABLE, out)
+        bad = _shade_channel_f16(transfer.view(np.uint16), light, albedo, _HALF_TABLE, out)
 
-    if not np.all(np.isfinite(out)):
-        bad = int(np.count_nonzero(~np.all(np.isfinite(out), axis=1)))
+    if bad:
         raise PrtError(f"shading produced NaN/Inf at {bad} of {V} vertices: the transfer or "
-                       "albedo contains NaN or Inf there (corrupt transfer file?)")
+                       "albedo contains NaN or Inf there (corrupt transfer file?), or the "
+                       "radiance exceeds float32")
     return out

@@ -225,3 +225,57 @@ def test_renderer_rejects_mismatched_inputs():
         Renderer(CAM, v[:-1], f, _unshadowed(v), ALBEDO)
     with pytest.raises(PrtError):
         Renderer(CAM, v, f, _unshadowed(v)[:, :8], ALBEDO).frame(np.zeros((9, 3)))
+
+
+def test_background_kernels_match_py_func(rng):
+    from prt.render import _inverse_rotate_kernel, _sh_background_kernel
+
+    Y = rng.standard_normal((7, 9)).astype(np.float32)
+    L = rng.standard_normal((9, 3))
+    rows = np.array([6, 0, 2, 3, 8, 9, 1])
+    a, b = np.zeros((10, 3), np.float32), np.zeros((10, 3), np.float32)
+    _sh_background_kernel(Y, L, rows, a)
+    _sh_background_kernel.py_func(Y, L, rows, b)
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(a[rows], Y.astype(np.float64) @ L, rtol=1e-5, atol=1e-5)
+    assert np.all(a[[4, 5, 7]] == 0)
+    d = rng.standard_normal((5, 3))
+    R = quat_to_matrix(axis_angle_to_quat([1.0, -1.0, 2.0], 0.8))
+    c, e = np.empty_like(d), np.empty_like(d)
+    _inverse_rotate_kernel(d, R, c)
+    _inverse_rotate_kernel.py_func(d, R, e)
+    np.testing.assert_allclose(c, e, rtol=1e-15)
+    np.testing.assert_allclose(c, d @ R, rtol=1e-12)  # rows of R^T d
+
+
+def _spot_map(d, height=64):
+    """Lat-long map of radiance 0.05 with a bright cap of 12 degrees about unit d."""
+    from prt.maplayout import latlong_directions
+
+    dirs = latlong_directions(height, 2 * height)
+    pix = np.full((height, 2 * height, 3), 0.05, np.float32)
+    pix[dirs @ d > math.cos(math.radians(12.0))] = 50.0
+    return envmap.from_array(pix, "latlong")
+
+
+@pytest.mark.parametrize("rotate", [False, True])
+def test_a_light_spot_lands_where_the_conventions_say(rotate):
+    # A spot toward +x lights the sphere's +x side, which this camera (at +z looking at
+    # the origin, right vector +x) shows at the right limb. Rotating the lighting by
+    # R = 90 degrees about -y moves the spot to R (+x) = +z: the sphere's brightest
+    # point is then the one facing the camera, at the image centre. This ties together
+    # the lat-long layout, the SH projection, the rotation direction and the camera.
+    v, f, _ = _sphere(3)
+    cam = Camera(origin=(0, 0, 3.0), target=(0, 0, 0), vfov=45.0, width=63, height=47)
+    r = Renderer(cam, v, f, _unshadowed(v, order=5), np.ones(3), spp=1)
+    light = envmap.project(_spot_map(np.array([1.0, 0.0, 0.0])), 5)
+    q = axis_angle_to_quat([0.0, -1.0, 0.0], math.pi / 2) if rotate else None
+    img = r.frame(light, rotation=q)[..., 0]
+    i, j = np.unravel_index(np.argmax(img), img.shape)
+    hit = r.vbuffer.prim[..., 0] >= 0
+    cols = np.nonzero(hit[23])[0]
+    if rotate:
+        assert abs(i - 23) <= 1 and abs(j - 31) <= 1
+    else:
+        # the lit side: the maximum lies on the right limb of the sphere's disc
+        assert abs(i - 23) <= 2 and j >= cols.max() - 2

@@ -76,18 +76,29 @@ def test_full_scene(folder):
 
     m = sc.build()
     src = trimesh.creation.icosphere(1)
-    V = len(src.vertices)
-    assert m.positions.shape == (V + 81, 3) and m.names == ["ball", "ground"]
+    V, F = len(src.vertices), len(src.faces)
+    # the double-sided ball gets a twin layer after the ground: V + 81 + V vertices,
+    # F + 128 traced faces then F twin faces
+    assert m.positions.shape == (V + 81 + V, 3) and m.names == ["ball", "ground"]
     # the ball: radius 2 about (1, 2, 3); its normals stay radial and outward
     c = m.positions[:V] - [1.0, 2.0, 3.0]
     np.testing.assert_allclose(np.linalg.norm(c, axis=1), 2.0, atol=1e-6)
     assert np.all(np.sum(m.normals[:V] * c, axis=1) > 0.99 * 2.0)
-    np.testing.assert_allclose(m.normals[V:], np.tile([0, 1, 0.0], (81, 1)), atol=1e-15)
-    assert m.object_id.tolist() == [0] * V + [1] * 81
+    np.testing.assert_allclose(m.normals[V:V + 81], np.tile([0, 1, 0.0], (81, 1)), atol=1e-15)
+    assert m.object_id.tolist() == [0] * V + [1] * 81 + [0] * V
     np.testing.assert_allclose(m.albedo[0], [0.8, 0.5, 0.2], atol=1e-7)
-    np.testing.assert_allclose(m.albedo[-1], [0.7, 0.7, 0.7], atol=1e-7)
-    assert m.double_sided.tolist() == [True] * len(src.faces) + [False] * 128
+    np.testing.assert_allclose(m.albedo[V + 80], [0.7, 0.7, 0.7], atol=1e-7)
+    assert m.double_sided.tolist() == [True] * F + [False] * 128 + [True] * F
     assert m.faces.max() == len(m.positions) - 1
+    # twins: same positions, albedo and object, negated normals, reversed winding
+    assert m.n_traced_faces == F + 128 and m.face_twin.dtype == np.int32
+    np.testing.assert_array_equal(m.face_twin, np.r_[np.arange(F) + F + 128,
+                                                     np.full(128, -1), np.arange(F)])
+    tw = np.arange(V) + V + 81
+    np.testing.assert_array_equal(m.positions[tw], m.positions[:V])
+    np.testing.assert_array_equal(m.normals[tw], -m.normals[:V])
+    np.testing.assert_array_equal(m.albedo[tw], m.albedo[:V])
+    np.testing.assert_array_equal(m.faces[F + 128:], m.faces[:F][:, [0, 2, 1]] + V + 81)
 
 
 def test_matrix_equals_trs_and_mirror_keeps_normals_outside(folder):

@@ -51,8 +51,7 @@ def _kernel_inputs(rng, V=70, C=9):
 def test_scalar_f32_kernel_matches_py_func(rng):
     T, _, L, A = _kernel_inputs(rng)
     a, b = np.empty((len(T), 3), np.float32), np.empty((len(T), 3), np.float32)
-    S._shade_scalar_f32(T, L, A, 2, a)
-    S._shade_scalar_f32.py_func(T, L, A, 2, b)
+    assert S._shade_scalar_f32(T, L, A, 2, a) == S._shade_scalar_f32.py_func(T, L, A, 2, b) == 0
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
@@ -60,20 +59,20 @@ def test_scalar_f16_kernel_matches_py_func(rng):
     T, _, L, A = _kernel_inputs(rng)
     H = T.astype(np.float16).view(np.uint16)
     a, b = np.empty((len(T), 3), np.float32), np.empty((len(T), 3), np.float32)
-    S._shade_scalar_f16(H, L, A, S._HALF_TABLE, 3, a)
-    S._shade_scalar_f16.py_func(H, L, A, S._HALF_TABLE, 3, b)
+    assert S._shade_scalar_f16(H, L, A, S._HALF_TABLE, 3, a) == 0
+    assert S._shade_scalar_f16.py_func(H, L, A, S._HALF_TABLE, 3, b) == 0
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
 def test_channel_kernels_match_py_func(rng):
     _, T3, L, A = _kernel_inputs(rng)
     a, b = np.empty((len(T3), 3), np.float32), np.empty((len(T3), 3), np.float32)
-    S._shade_channel_f32(T3, L, A, a)
-    S._shade_channel_f32.py_func(T3, L, A, b)
+    T3[4, 1, 2] = np.inf
+    assert S._shade_channel_f32(T3, L, A, a) == S._shade_channel_f32.py_func(T3, L, A, b) == 1
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
     H = T3.astype(np.float16).view(np.uint16)
-    S._shade_channel_f16(H, L, A, S._HALF_TABLE, a)
-    S._shade_channel_f16.py_func(H, L, A, S._HALF_TABLE, b)
+    assert S._shade_channel_f16(H, L, A, S._HALF_TABLE, a) == 1
+    assert S._shade_channel_f16.py_func(H, L, A, S._HALF_TABLE, b) == 1
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
@@ -84,9 +83,11 @@ def test_tile_dot_matches_py_func(rng):
     A = rng.random((S._TILE + 5, 3)).astype(np.float32)
     a = np.zeros((S._TILE + 5, 3), np.float32)
     b = np.zeros_like(a)
-    S._tile_dot(tile, L, A, 5, 7, np.empty((3, S._TILE)), a)
-    S._tile_dot.py_func(tile, L, A, 5, 7, np.empty((3, S._TILE)), b)
-    np.testing.assert_allclose(a, b, rtol=1e-6)
+    tile[1, 2] = np.nan  # vertex 5 + 2 becomes non-finite: counted, not raised
+    assert S._tile_dot(tile, L, A, 5, 7, np.empty((3, S._TILE)), a) == 1
+    assert S._tile_dot.py_func(tile, L, A, 5, 7, np.empty((3, S._TILE)), b) == 1
+    assert np.all(np.isnan(a[7])) and np.all(np.isnan(b[7]))
+    np.testing.assert_allclose(a, b, rtol=1e-6)  # NaNs compare equal here
     assert np.all(a[:5] == 0) and np.all(a[12:] == 0)  # writes only its n vertices
 
 
@@ -189,3 +190,9 @@ def test_sh_layout_is_used_unchanged(rng):
     L = rng.standard_normal((order * order, 3))
     np.testing.assert_allclose(shade(T, L, np.full(3, math.pi)),
                                sh.evaluate(n, order) @ L, rtol=1e-5, atol=1e-5)
+
+
+def test_float32_overflow_is_reported():
+    T = np.ones((3, 1), np.float32)
+    with pytest.raises(PrtError, match="exceeds float32"):
+        shade(T, np.full((1, 3), 1e300), np.ones(3))

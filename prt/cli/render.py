@@ -26,12 +26,12 @@ def add_view_options(p):
     p.add_argument("--transfer", "-t", required=True, metavar="T.npz",
                    help="transfer file written by 'prt precompute'")
     p.add_argument("--layout", choices=_LAYOUTS, default=None,
-                   help="layout of --envmap (default: the scene's, else guessed)")
+                   help="layout of --envmap; None: the scene's, else guessed")
     p.add_argument("--rotate", metavar="SPEC", default=None,
                    help="extra lighting rotation after the scene's: euler:X,Y,Z (degrees), "
                         "quat:W,X,Y,Z or axis:X,Y,Z,DEG")
     p.add_argument("--size", metavar="WxH", default=None,
-                   help="image size in pixels (default: the scene camera's)")
+                   help="image size in pixels; None: the scene camera's")
     p.add_argument("--spp", type=int, default=4,
                    help="visibility samples per pixel (a square gives a stratified grid)")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
@@ -41,8 +41,9 @@ def add_view_options(p):
                    help="SH ringing window on the lighting: none, hann[:W], lanczos[:W], "
                         "heat:T or auto (see 'prt light')")
     p.add_argument("--background", default=None, metavar="KIND",
-                   help="envmap (the map itself), sh (its SH reconstruction), black, white, "
-                        "grey or R,G,B linear (default: envmap)")
+                   help="envmap (the map itself), sh (its SH reconstruction), transparent "
+                        "(PNG alpha = coverage), black, white, grey or R,G,B linear; "
+                        "None: envmap")
 
 
 def parse_size(text):
@@ -166,7 +167,9 @@ def run(args):
     t1 = time.perf_counter()
     img = renderer.frame(light, rotation=q, background=bg)
     t2 = time.perf_counter()
-    image.save(out, img, exposure=args.exposure, tonemap=args.tonemap, dither=args.dither)
+    alpha = renderer.vbuffer.alpha if bg.kind == "transparent" else None
+    image.save(out, img, exposure=args.exposure, tonemap=args.tonemap, dither=args.dither,
+               alpha=alpha)
     tm = renderer.timings
     log.info("setup %.0f ms (scene, transfer, visibility buffer, projection); frame %.1f ms "
              "(shade %.2f, background %.2f, interpolate %.2f)", 1e3 * (t1 - t0),
