@@ -21,8 +21,20 @@ COMMANDS = ("precompute", "light", "render", "relight", "demo")
 log = logging.getLogger("prt")
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """Keep hand-written examples in epilogs and show defaults."""
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keep hand-written examples in epilogs; show defaults that say something.
+
+    Unlike argparse's ArgumentDefaultsHelpFormatter, options whose default is None or
+    False (optional values, plain flags) get no "(default: None)" noise.
+    """
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if ("%(default)" in text or default in (None, False, argparse.SUPPRESS)
+                or action.option_strings == [] and action.nargs in ("?", "*")):
+            return text
+        return f"{text} (default: %(default)s)"
 
 
 def common_parent() -> argparse.ArgumentParser:
