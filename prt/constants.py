@@ -47,11 +47,13 @@ WELD_TOLERANCE = 1e-7
 #: rounding by more than 1e12.
 SINGULAR_DET = 1e-12
 
-#: Rays cast per work chunk. 2**19 rays is 12 MiB of float32 origins and directions:
-#: large enough to amortise a Python-level round trip and Embree's per-call set-up over
-#: ~0.1 s of work, small enough that both threads stay busy to the end and an
-#: interrupted run loses little.
-CHUNK_RAYS = 1 << 19
+#: Rays cast per work chunk. 2**17 rays is 3 MiB of float32 origins and directions and
+#: ~20 ms of casting per thread: large enough to amortise a Python-level round trip and
+#: Embree's per-call set-up (< 1%), small enough that the threads finish together
+#: (the last chunk leaves one core idle for at most its length: with 2**19 rays that
+#: cost ~5% of a 9M-ray interreflected bunny, measured) and an interrupted run loses
+#: little.
+CHUNK_RAYS = 1 << 17
 
 #: Smallest chunk worth a thread hand-off (~50 us of Python and pool overhead each):
 #: 2**15 rays take ~2 ms to cast, so the hand-off costs < 3%.

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prt import maplayout
+from prt import envlookup, maplayout
 from prt.errors import PrtError
 from prt.maplayout import LAYOUTS
 from prt.projection import (  # noqa: F401  (re-exported API)
@@ -74,6 +74,14 @@ class EnvMap:
         """(H, W) float64 steradians: exact cells (lat-long) or the centre rule, zero off
         the disc (angular). Lat-long values are a read-only broadcast of one per row."""
         return maplayout.solid_angles(self.layout, self.height, self.width)
+
+    @cached_property
+    def _inside(self) -> np.ndarray:
+        """(H, W) uint8, 1 where a pixel carries radiance (solid angle > 0) for angular
+        maps; a (1, 1) placeholder for lat-long maps (every pixel counts)."""
+        if self.layout == "latlong":
+            return np.ones((1, 1), np.uint8)
+        return np.ascontiguousarray(self.solid_angles > 0.0, dtype=np.uint8)
 
     @property
     def name(self) -> str:
@@ -255,52 +263,34 @@ def lookup(envmap: EnvMap, dirs, filter="bilinear", rotation=None) -> np.ndarray
     Returns
     -------
     (..., 3) float32 radiance.
+
+    Notes
+    -----
+    One parallel numba pass (``prt.envlookup.lookup_kernel``): the map is read exactly
+    where ``prt.maplayout.direction_to_pixel`` puts each direction; all-off-disc angular
+    neighbourhoods fall back to the nearest pixel. Directions need not be unit length.
     """
     if filter not in ("bilinear", "nearest"):
         raise PrtError(f"lookup filter must be 'bilinear' or 'nearest', got {filter!r}")
     d = np.asarray(dirs, dtype=np.float64)
     if d.shape[-1:] != (3,):
         raise PrtError(f"directions must have shape (..., 3), got {d.shape}")
-    flat = d.reshape(-1, 3)
-    n = np.linalg.norm(flat, axis=1, keepdims=True)
-    if not np.all(np.isfinite(flat)) or np.any(n == 0):
-        raise PrtError("lookup directions must be finite and non-zero")
-    flat = flat / n
-    if rotation is not None:
+    if rotation is None:
+        R = np.eye(3)
+    else:
         from prt.rotation import as_matrix
 
-        flat = flat @ as_matrix(rotation)  # rows R^T d = R^-1 d
-    H, W = envmap.height, envmap.width
-    row, col = maplayout.direction_to_pixel(envmap.layout, H, W, flat)
-    pix = envmap.pixels
-    wrap = envmap.layout == "latlong"
-    if filter == "nearest":
-        i = np.clip(np.floor(row + 0.5).astype(np.int64), 0, H - 1)
-        j = np.floor(col + 0.5).astype(np.int64)
-        j = j % W if wrap else np.clip(j, 0, W - 1)
-        return pix[i, j].reshape(d.shape)
-    i0 = np.floor(row).astype(np.int64)
-    j0 = np.floor(col).astype(np.int64)
-    fi = (row - i0)[:, None]
-    fj = (col - j0)[:, None]
-    inside = None if wrap else envmap.solid_angles > 0.0
-    acc = np.zeros((flat.shape[0], 3))
-    wsum = np.zeros((flat.shape[0], 1))
-    for di, wi in ((0, 1.0 - fi), (1, fi)):
-        ii = np.clip(i0 + di, 0, H - 1)
-        for dj, wj in ((0, 1.0 - fj), (1, fj)):
-            jj = (j0 + dj) % W if wrap else np.clip(j0 + dj, 0, W - 1)
-            w = wi * wj
-            if inside is not None:
-                w = w * inside[ii, jj][:, None]
-            acc += w * pix[ii, jj]
-            wsum += w
-    out = np.where(wsum > 0, acc / np.where(wsum > 0, wsum, 1.0), 0.0)
-    if inside is not None:  # all four neighbours off the disc: fall back to the nearest
-        lost = wsum[:, 0] == 0
-        if np.any(lost):
-            out[lost] = lookup(envmap, flat[lost], "nearest")
-    return out.astype(np.float32).reshape(d.shape)
+        R = np.ascontiguousarray(as_matrix(rotation), dtype=np.float64)
+    flat = np.ascontiguousarray(d.reshape(-1, 3))
+    out = np.empty(flat.shape, np.float32)
+    # The kernel normalises, rotates, maps and filters in one pass (prt.envlookup).
+    bad = envlookup.lookup_kernel(np.ascontiguousarray(envmap.pixels), envmap._inside,
+                                  envlookup.LATLONG if envmap.layout == "latlong"
+                                  else envlookup.ANGULAR, filter == "bilinear", R, flat, out)
+    if bad:
+        raise PrtError(f"lookup directions must be finite and non-zero ({bad} of "
+                       f"{flat.shape[0]} are not)")
+    return out.reshape(d.shape)
 
 
 def sphere_average(envmap: EnvMap) -> np.ndarray:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prt._jit import jit
 from prt.errors import PrtError
 
 #: Rays per embreex call when a large query is split over threads.
@@ -42,6 +43,22 @@ class Hits:
     u: np.ndarray
     v: np.ndarray
     t: np.ndarray
+
+
+@jit
+def _copy_hits_kernel(p, ru, rv, rt, prim, u, v, t):
+    """One pass from embreex's output (p, ru, rv, rt) into prim, u, v, t, with u = v =
+    0 and t = inf at misses (p < 0); no float64 temporaries."""
+    for i in range(p.shape[0]):
+        prim[i] = p[i]
+        if p[i] < 0:
+            u[i] = 0.0
+            v[i] = 0.0
+            t[i] = np.inf
+        else:
+            u[i] = ru[i]
+            v[i] = rv[i]
+            t[i] = rt[i]
 
 
 def default_threads():
@@ -177,12 +194,8 @@ class RayScene:
         def run(s, e):
             if e > s:
                 r = self._scene.run(o[s:e], d[s:e], output=1)
-                p = r["primID"]
-                prim[s:e] = p
-                miss = p < 0
-                u[s:e] = np.where(miss, 0.0, r["u"])
-                v[s:e] = np.where(miss, 0.0, r["v"])
-                t[s:e] = np.where(miss, np.inf, r["tfar"])
+                _copy_hits_kernel(r["primID"], r["u"], r["v"], r["tfar"], prim[s:e],
+                                  u[s:e], v[s:e], t[s:e])
 
         self._map(run, n, parallel)
         return Hits(prim, u, v, t)

@@ -151,7 +151,13 @@ class Renderer:
     coeffs : (V, C) or (V, C, 3) float32/float16, transfer (see ``prt.shade``)
     albedo : (V, 3) float, linear RGB
     spp : int, visibility-buffer samples per pixel
-    scene : prt.raycast.RayScene, optional, reuse an existing Embree scene
+    scene : prt.raycast.RayScene, optional, reuse an existing Embree scene (of
+        ``faces[:n_traced_faces]``)
+    face_twin : (F,) int, optional, the opposite-side face of each face, -1 for a
+        single-sided one (default: all -1). See ``prt.scene.SceneMesh``: a camera sample
+        on the back of a face with a twin shows the twin (``prt.vbuffer``).
+    n_traced_faces : int, optional, faces[:n_traced_faces] are the original faces, the
+        only ones put into Embree (twin faces are coincident with them); default F
 
     Attributes
     ----------
@@ -161,7 +167,8 @@ class Renderer:
         (resolve and composite) and ``background``
     """
 
-    def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None):
+    def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None,
+                 face_twin=None, n_traced_faces=None):
         from prt.raycast import RayScene
 
         coeffs = np.asarray(coeffs)
@@ -182,8 +189,19 @@ class Renderer:
             np.asarray(albedo, dtype=np.float32), (V, 3)))
         self.order = sh.order_of(self.coeffs.shape[1])
         self.camera = camera
-        self.scene = RayScene(positions, self.faces) if scene is None else scene
-        self.vbuffer = VisibilityBuffer.trace(camera, self.scene, spp)
+        F = self.faces.shape[0]
+        n_traced = F if n_traced_faces is None else int(n_traced_faces)
+        if not 1 <= n_traced <= F:
+            raise PrtError(f"n_traced_faces must be in [1, {F}], got {n_traced_faces!r}")
+        twin = np.full(F, -1, np.int32) if face_twin is None else face_twin
+        if scene is None:
+            scene = RayScene(positions, self.faces[:n_traced])
+        elif scene.n_faces != n_traced:
+            raise PrtError(f"the ray scene has {scene.n_faces} faces but the mesh traces "
+                           f"{n_traced} (n_traced_faces): build it from faces[:n_traced]")
+        self.scene = scene
+        self.vbuffer = VisibilityBuffer.trace(camera, self.scene, spp,
+                                              twins=(positions, self.faces, twin))
         self._radiance = np.empty((V, 3), np.float32)
         self._basis = {}  # SH order -> (N, C) float32 basis at the background directions
         # Pixels where the background shows (some sample misses): the only ones whose
@@ -193,8 +211,12 @@ class Renderer:
 
     @classmethod
     def from_transfer(cls, data, camera, spp=DEFAULT_SPP):
-        """From a ``prt.transferfile.TransferData`` (coeffs, positions, faces, albedo)."""
-        return cls(camera, data.positions, data.faces, data.coeffs, data.albedo, spp)
+        """From a ``prt.transferfile.TransferData`` (coeffs, positions, faces, albedo, and
+        ``face_twin`` / ``n_traced_faces`` when the file has them: older files have no
+        twins)."""
+        return cls(camera, data.positions, data.faces, data.coeffs, data.albedo, spp,
+                   face_twin=getattr(data, "face_twin", None),
+                   n_traced_faces=getattr(data, "n_traced_faces", None))
 
     @property
     def shape(self):

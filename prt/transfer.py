@@ -14,7 +14,7 @@ L_o(v) = (rho(v) / pi) sum_i T_i(v) L_i (docs/ARCHITECTURE.md, Transfer).
   something of max(n . w, 0) (rho_c(h) / pi) T_b(h) dw, h the hit point, where T_b(h)
   and rho(h) are interpolated barycentrically from the hit triangle's vertices. The
   bounce operator B (V x V, sparse) is built once from INTERSECT hits and applied per
-  bounce: T_(b+1) = B (rho_c * T_b).
+  bounce: T_(b+1) = B (rho_c * T_b), all three channels in one pass over B.
 
 Estimator. Directions are cosine-distributed (pdf cos / pi), so each sample of
 integral V cos y_i dw contributes (pi / S) V y_i and each hit of the bounce integral
@@ -30,10 +30,14 @@ for these stratified sets. The basis is evaluated (``prt.sh.eval_into``) only fo
 minority rays, so the projection costs far less than the ray casting.
 
 Rays start at p + eps n (embreex fixes tnear = 0; eps from :mod:`prt.constants`). Every
-face occludes. A ray that reaches the back of a single-sided face gathers nothing
-(that side reflects no light, as Mitsuba's one-sided diffuse BSDF); the back of a
-double-sided face reflects the radiance its vertices' transfer gives (the same value
-a renderer shows on both sides of it).
+traced face (``faces[:n_traced_faces]``) occludes. A ray that reaches the back of a
+single-sided face gathers nothing (that side reflects no light, as Mitsuba's one-sided
+diffuse BSDF). A double-sided surface is two one-sided layers
+(:func:`prt.scene.with_twins`): twin vertices (negated normals) carry the back's own
+transfer and cast rays into their own hemisphere like any vertex; twin faces are not
+traced (no coincident triangles), and a ray reaching the back of traced face f gathers
+from its twin ``face_twin[f]`` with the barycentrics remapped for the reversed
+winding: weights (1-u-v, u, v) on (a, b, c) become (1-u-v, v, u) on (a', c', b').
 
 Work is split in chunks of about :data:`prt.constants.CHUNK_RAYS` rays, run on a thread
 pool (all kernels and Embree release the GIL), each chunk optionally checkpointed to a
@@ -46,6 +50,7 @@ import hashlib
 import json
 import logging
 import math
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -177,75 +182,120 @@ def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
 
 
 @jit
-def _hit_rows_kernel(prim, u, v, D, faces, fnormal, two_sided, S, indptr, cols, vals):
+def _hit_rows_kernel(prim, u, v, D, faces, fnormal, twin, S, slot, indptr, cols, vals):
     """Rows of the bounce operator for the B = len(indptr) - 1 vertices of a chunk.
 
-    For each hit that may gather (front face, or back of a double-sided face) the
-    three vertices of the hit triangle get weight bary / S; equal columns are merged.
-    Writes indptr (B+1,) and the first indptr[B] entries of cols/vals; returns nnz.
+    For each hit that may gather (front of a face, or back of a face with a twin,
+    ``twin[p] >= 0``) the three vertices of the gathering face get weight bary / S;
+    equal columns are merged, in the order of their first hit (deterministic).
+    ``slot`` (V,) int64 is a workspace that must hold -1 everywhere on entry, and does
+    again on return (each row resets what it used: no O(V) pass per chunk). Writes
+    indptr (B+1,) and the first indptr[B] entries of cols/vals; returns nnz.
     """
     B = indptr.shape[0] - 1
-    c = np.empty(3 * S, dtype=np.int64)
-    w = np.empty(3 * S)
     nnz = 0
     indptr[0] = 0
     inv_s = 1.0 / S
     for b in range(B):
-        m = 0
+        start = nnz
         for k in range(S):
             r = b * S + k
-            p = prim[r]
+            p = np.int64(prim[r])
             if p < 0:
                 continue
             facing = (D[r, 0] * fnormal[p, 0] + D[r, 1] * fnormal[p, 1]
                       + D[r, 2] * fnormal[p, 2])
-            if facing >= 0.0 and not two_sided[p]:
+            back = facing >= 0.0
+            if back and twin[p] < 0:
                 continue  # back of a single-sided face: reflects nothing, still blocks
             # float32 barycentrics can stray ~1e-7 outside the triangle: clamp and
             # renormalise so the weights stay a convex combination (energy bound)
             bu = max(np.float64(u[r]), 0.0)
             bv = max(np.float64(v[r]), 0.0)
             b0 = max(1.0 - bu - bv, 0.0)
-            tot = b0 + bu + bv
-            b0 /= tot
-            bu /= tot
-            bv /= tot
-            c[m] = faces[p, 0]
-            w[m] = b0 * inv_s
-            c[m + 1] = faces[p, 1]
-            w[m + 1] = bu * inv_s
-            c[m + 2] = faces[p, 2]
-            w[m + 2] = bv * inv_s
-            m += 3
-        if m > 0:
-            o = np.argsort(c[:m], kind="mergesort")
-            last = -1
-            for q in range(m):
-                col = c[o[q]]
-                if col != last:
+            scale = inv_s / (b0 + bu + bv)
+            b0 *= scale
+            bu *= scale
+            bv *= scale
+            if back:
+                # the twin (a', c', b') of (a, b, c): b' = faces[t, 2] takes u, c' takes v
+                p = twin[p]
+                bu, bv = bv, bu
+            for q in range(3):
+                col = faces[p, q]
+                wt = b0 if q == 0 else (bu if q == 1 else bv)
+                at = slot[col]
+                if at < 0:
+                    slot[col] = nnz
                     cols[nnz] = col
-                    vals[nnz] = w[o[q]]
+                    vals[nnz] = wt
                     nnz += 1
-                    last = col
                 else:
-                    vals[nnz - 1] += w[o[q]]
+                    vals[at] += wt
+        for q in range(start, nnz):
+            slot[cols[q]] = -1
         indptr[b + 1] = nnz
     return nnz
 
 
 @pjit
-def _apply_kernel(indptr, indices, data, x, out):
-    """out = B x for the CSR operator B (V x V) and x (V, C); rows in parallel, each
-    summed in a fixed order, so the result does not depend on the thread count."""
-    C = x.shape[1]
-    for r in prange(out.shape[0]):
+def _bounce_init_kernel(T0, rho, total, lit):
+    """total[v, 3 i + c] = T0[v, i] and lit[v, 3 i + c] = rho[v, c] T0[v, i]: the
+    direct transfer per channel, (V, 3C) float64 (channel fastest, like the output),
+    and the albedo-weighted transfer the first bounce gathers (float32)."""
+    C = T0.shape[1]
+    for v in prange(T0.shape[0]):
         for i in range(C):
-            out[r, i] = 0.0
-        for e in range(indptr[r], indptr[r + 1]):
-            j = indices[e]
-            wt = np.float64(data[e])
-            for i in range(C):
-                out[r, i] += wt * x[j, i]
+            for c in range(3):
+                total[v, 3 * i + c] = T0[v, i]
+                lit[v, 3 * i + c] = rho[v, c] * T0[v, i]
+
+
+#: Rows per parallel task of the bounce kernel (one accumulator allocation each).
+_ROW_BLOCK = 64
+
+
+@pjit
+def _bounce_kernel(indptr, indices, data, lit, rho, active, total, lit_next, peak):
+    """One bounce of all channels through the CSR operator B (V x V).
+
+    For each row r: cur = sum_e data[e] lit[indices[e]] over (3C,) (channel c = k % 3),
+    summed in float64; on active channels total[r] += cur, lit_next[r] = rho[r, c] cur
+    (0 elsewhere) and peak[r] = (max |cur_c|, max |total_c|) per channel, (V, 2, 3),
+    for the tolerance test. ``lit`` and ``lit_next`` are float32 (the gathered rows are
+    the memory traffic; float32 rounding, 6e-8 relative per bounce, is far below the
+    Monte Carlo error), ``total`` float64. Each nonzero is read once for all 3C values;
+    blocks of rows run in parallel, each row summed in a fixed order, so the result
+    does not depend on the thread count."""
+    V, K = lit.shape
+    C = K // 3
+    for blk in prange((V + _ROW_BLOCK - 1) // _ROW_BLOCK):
+        acc = np.empty(K)  # private to the block: the compiler sees no aliasing
+        for r in range(blk * _ROW_BLOCK, min(V, (blk + 1) * _ROW_BLOCK)):
+            for k in range(K):
+                acc[k] = 0.0
+            for e in range(indptr[r], indptr[r + 1]):
+                j = indices[e]
+                wt = np.float64(data[e])
+                for k in range(K):
+                    acc[k] += wt * lit[j, k]
+            for c in range(3):
+                pc = 0.0
+                pt = 0.0
+                if active[c]:
+                    rc = rho[r, c]
+                    for i in range(C):
+                        k = 3 * i + c
+                        t = total[r, k] + acc[k]
+                        total[r, k] = t
+                        pc = max(pc, abs(acc[k]))
+                        pt = max(pt, abs(t))
+                        lit_next[r, k] = rc * acc[k]
+                else:
+                    for i in range(C):
+                        lit_next[r, 3 * i + c] = 0.0
+                peak[r, 0, c] = pc
+                peak[r, 1, c] = pt
 
 
 # ------------------------------------------------------------------- validation
@@ -285,7 +335,10 @@ def check_settings(order, mode, samples, bounces, tolerance, seed):
 
 
 def _mesh_arrays(mesh):
-    """Validated float64/int arrays of a SceneMesh-like object."""
+    """Validated float64/int arrays of a SceneMesh-like object: positions, normals,
+    faces, albedo, double_sided, face_twin (F,) int64 and n_traced_faces (a mesh
+    without ``face_twin`` / ``n_traced_faces`` has no twins: every face single-sided
+    for gathering, every face traced)."""
     P = np.ascontiguousarray(mesh.positions, dtype=np.float64)
     N = np.ascontiguousarray(mesh.normals, dtype=np.float64)
     F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
@@ -308,7 +361,26 @@ def _mesh_arrays(mesh):
         raise PrtError("mesh normals must be unit vectors")
     if F.min() < 0 or F.max() >= V:
         raise PrtError(f"mesh face indices must be in [0, {V})")
-    return P, N, F, A, two
+    n_f = F.shape[0]
+    twin = getattr(mesh, "face_twin", None)
+    twin = (np.full(n_f, -1, np.int64) if twin is None
+            else np.ascontiguousarray(twin, dtype=np.int64))
+    n_traced = getattr(mesh, "n_traced_faces", None)
+    n_traced = n_f if n_traced is None else int(n_traced)
+    if not 0 < n_traced <= n_f:
+        raise PrtError(f"mesh n_traced_faces must be in [1, {n_f}], got {n_traced}")
+    if twin.shape != (n_f,) or twin.min() < -1 or twin.max() >= n_f:
+        raise PrtError(f"mesh face_twin must be (F,) = ({n_f},) indices in [-1, {n_f})")
+    has = np.flatnonzero(twin >= 0)
+    if (np.any(twin[has] == has) or np.any(twin[twin[has]] != has)
+            or np.any(twin[n_traced:] < 0) or np.any(twin[n_traced:] >= n_traced)
+            or np.any((twin[:n_traced] >= 0) & (twin[:n_traced] < n_traced))):
+        raise PrtError("mesh face_twin must pair traced faces with untraced twins in both "
+                       "directions (face_twin[face_twin[f]] == f)")
+    if np.any(two[:n_traced] & (twin[:n_traced] < 0)):
+        log.warning("mesh has double-sided faces without twins: their backs reflect "
+                    "nothing (build it with prt.scene.with_twins)")
+    return P, N, F, A, two, twin, n_traced
 
 
 def ray_offsets(positions):
@@ -380,7 +452,7 @@ def vertex_rays(mesh, lo, hi, samples, seed=0):
     Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major. Used by the
     benchmark to time raw Embree on the same rays.
     """
-    P, N, _, _, _ = _mesh_arrays(mesh)
+    P, N = _mesh_arrays(mesh)[:2]
     smp = _Sampler(_positive_int(samples, "samples"), 1)
     O, D, _, _ = smp.rays(P, N, ray_offsets(P), int(lo), int(hi), check_seed(seed))
     return O, D
@@ -439,9 +511,10 @@ class _Checkpoint:
                 pass  # someone else's files are in there: leave them
 
     @staticmethod
-    def job_key(P, N, F, A, two, order, mode, samples, seed, chunk):
+    def job_key(P, N, F, A, two, twin, n_traced, order, mode, samples, seed, chunk):
         h = hashlib.sha256()
-        for a in (P, N, F, A, two):
+        h.update(str(n_traced).encode())
+        for a in (P, N, F, A, two, twin):
             h.update(str(a.shape).encode())
             h.update(np.ascontiguousarray(a).tobytes())
         return {"prt_version": prt.__version__, "mesh": h.hexdigest(), "order": order,
@@ -460,7 +533,9 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     ----------
     mesh : SceneMesh (prt.scene) or any object with ``positions`` (V, 3), ``normals``
         (V, 3) unit, ``faces`` (F, 3), ``albedo`` (V, 3) linear RGB and
-        ``double_sided`` (F,) bool, all in world space.
+        ``double_sided`` (F,) bool, all in world space; optionally ``face_twin`` (F,)
+        and ``n_traced_faces`` (see :class:`prt.scene.SceneMesh`; without them there
+        are no twins and every face is traced).
     order : int, SH order n (C = n**2 coefficients)
     mode : "unshadowed" | "shadowed" | "interreflected"
     samples : int, rays per vertex (ignored by unshadowed, which is exact)
@@ -481,7 +556,7 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     """
     order, mode, samples, bounces, tolerance, seed = check_settings(
         order, mode, samples, bounces, tolerance, seed)
-    P, N, F, A, two = _mesh_arrays(mesh)
+    P, N, F, A, two, twin, n_traced = _mesh_arrays(mesh)
     if mode == "unshadowed":
         t0 = time.perf_counter()
         T = unshadowed(N, order)
@@ -495,16 +570,19 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
     bounds = [(lo, min(V, lo + per_chunk)) for lo in range(0, V, per_chunk)]
     ckpt = None
     if checkpoint is not None:
-        key = _Checkpoint.job_key(P, N, F, A, two, order, mode, samples, seed, per_chunk)
+        key = _Checkpoint.job_key(P, N, F, A, two, twin, n_traced, order, mode, samples,
+                                  seed, per_chunk)
         ckpt = _Checkpoint(checkpoint, key, resume)
 
     t0 = time.perf_counter()
     smp = _Sampler(samples, order)
     eps = ray_offsets(P)
-    scene = RayScene(P, F, threads=1)
+    scene = RayScene(P, F[:n_traced], threads=1)  # twins are never traced
     interreflect = mode == "interreflected"
-    fnormal = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    Ft = F[:n_traced]
+    fnormal = np.cross(P[Ft[:, 1]] - P[Ft[:, 0]], P[Ft[:, 2]] - P[Ft[:, 0]])
     C = order * order
+    local = threading.local()  # per-thread workspace of the row kernel
 
     def work(i):
         lo, hi = bounds[i]
@@ -513,12 +591,14 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
             hits = scene.intersect(O, D, parallel=False, validate=False)
             free = hits.prim < 0
             Tc = smp.project(free, R, J, N[lo:hi])
+            if getattr(local, "slot", None) is None:
+                local.slot = np.full(V, -1, dtype=np.int64)
             indptr = np.empty(hi - lo + 1, dtype=np.int64)
-            cols = np.empty(3 * int(np.count_nonzero(~free)), dtype=np.int64)
+            cols = np.empty(3 * (free.shape[0] - int(np.count_nonzero(free))), np.int32)
             vals = np.empty(cols.shape[0])
-            nnz = _hit_rows_kernel(hits.prim, hits.u, hits.v, D, F, fnormal, two, samples,
-                                   indptr, cols, vals)
-            res = {"T": Tc, "indptr": indptr, "indices": cols[:nnz].astype(np.int32),
+            nnz = _hit_rows_kernel(hits.prim, hits.u, hits.v, D, F, fnormal, twin, samples,
+                                   local.slot, indptr, cols, vals)
+            res = {"T": Tc, "indptr": indptr, "indices": cols[:nnz].copy(),
                    "data": vals[:nnz].astype(np.float32)}
         else:
             free = ~scene.occluded(O, D, parallel=False, validate=False)
@@ -614,33 +694,37 @@ def _assemble(rows, bounds):
 
 
 def _bounce(T0, albedo, indptr, indices, data, bounces, tolerance):
-    """Sum of bounces per channel: (V, C, 3) float32 and the bounces applied."""
-    V, C = T0.shape
-    out = np.empty((V, C, 3), dtype=np.float32)
-    applied = 0
-    nxt = np.empty_like(T0)
-    lit = np.empty_like(T0)
-    for c in range(3):
-        total = T0.copy()
-        cur = T0.copy()
-        rho = albedo[:, c:c + 1]
-        b = 0
-        while True:
-            if tolerance is None and b >= bounces:
-                break
-            np.multiply(rho, cur, out=lit)
-            _apply_kernel(indptr, indices, data, lit, nxt)
-            cur, nxt = nxt, cur
-            total += cur
-            b += 1
-            if tolerance is not None:
-                if np.max(np.abs(cur)) <= tolerance * max(np.max(np.abs(total)), 1e-300):
-                    break
-                if b >= MAX_BOUNCES:
-                    log.warning("interreflection did not reach tolerance %g in %d bounces",
-                                tolerance, MAX_BOUNCES)
-                    break
-        out[:, :, c] = total
-        applied = max(applied, b)
-    return out, applied
+    """Sum of bounces per channel: (V, C, 3) float32 and the bounces applied.
 
+    The three channels are bounced together (one pass over the operator per bounce;
+    a float64 total and two float32 bounce buffers, (V, 3C) each); with a tolerance
+    each channel stops accumulating at its own convergence, exactly as if it were
+    bounced alone (channels never mix)."""
+    V, C = T0.shape
+    rho = np.ascontiguousarray(albedo, dtype=np.float64)
+    total = np.empty((V, 3 * C))
+    lit = np.empty((V, 3 * C), dtype=np.float32)
+    nxt = np.empty((V, 3 * C), dtype=np.float32)
+    peak = np.empty((V, 2, 3))
+    _bounce_init_kernel(np.ascontiguousarray(T0), rho, total, lit)
+    active = np.ones(3, dtype=np.bool_)
+    done = np.zeros(3, dtype=np.int64)  # bounces applied per channel
+    b = 0
+    while np.any(active) and (tolerance is not None or b < bounces):
+        _bounce_kernel(indptr, indices, data, lit, rho, active, total, nxt, peak)
+        lit, nxt = nxt, lit
+        b += 1
+        done[active] = b
+        if tolerance is None:
+            continue
+        cur_max, total_max = peak.max(axis=0)
+        for c in range(3):
+            if not active[c]:
+                continue
+            if cur_max[c] <= tolerance * max(total_max[c], 1e-300):
+                active[c] = False
+            elif b >= MAX_BOUNCES:
+                log.warning("interreflection did not reach tolerance %g in %d bounces "
+                            "(channel %d)", tolerance, MAX_BOUNCES, c)
+                active[c] = False
+    return total.reshape(V, C, 3).astype(np.float32), int(done.max())

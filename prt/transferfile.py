@@ -4,17 +4,20 @@ Contents (docs/ARCHITECTURE.md, "Transfer file"): ``format_version``, ``prt_vers
 ``convention`` (:data:`prt.CONVENTION`), ``coeffs`` ((V, C) or (V, C, 3) float32 or
 float16), ``positions`` (V, 3) float64, ``normals`` (V, 3) float32, ``faces`` (F, 3) int32,
 ``albedo`` (V, 3) float32, ``object_id`` (V,) int32, ``order``, ``mode``, ``samples``,
-``bounces``, ``seed``, ``scene_hash``; also ``double_sided`` (F,) bool and
-``object_names`` (K,) str. Every entry is a plain ``.npy`` member (no pickles), readable
-by ``numpy.load``.
+``bounces``, ``seed``, ``scene_hash``; also ``double_sided`` (F,) bool,
+``object_names`` (K,) str, ``face_twin`` (F,) int32 and ``n_traced_faces`` (the twin
+layer of double-sided surfaces, :class:`prt.scene.SceneMesh`). Every entry is a plain
+``.npy`` member (no pickles), readable by ``numpy.load``.
 
 The file is written atomically and byte-reproducibly (members in a fixed order, fixed
 zip timestamps), so the same inputs give the same bytes. :func:`load` refuses a file
 whose format version, convention or scene hash differs from what the caller expects,
-saying which.
+saying which; any other unreadable, truncated or corrupt file is a one-line
+:class:`PrtError` naming the file.
 """
 
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,13 +27,14 @@ import prt
 from prt import atomic
 from prt.errors import PrtError
 
-#: Bump when the layout or meaning of any entry changes.
-FORMAT_VERSION = 1
+#: Bump when the layout or meaning of any entry changes. 2: twin layer (face_twin,
+#: n_traced_faces) for double-sided surfaces.
+FORMAT_VERSION = 2
 
 _SCALARS = ("format_version", "prt_version", "convention", "order", "mode", "samples",
-            "bounces", "seed", "scene_hash")
+            "bounces", "seed", "scene_hash", "n_traced_faces")
 _ARRAYS = ("coeffs", "positions", "normals", "faces", "albedo", "object_id",
-           "double_sided", "object_names")
+           "double_sided", "object_names", "face_twin")
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # the zip epoch: no wall-clock time in the bytes
 
 
@@ -50,6 +54,11 @@ class TransferData:
     object_id : (V,) int32, index into ``object_names``
     double_sided : (F,) bool
     object_names : list of str
+    face_twin : (F,) int32, the face on the other side (-1: single-sided); default: none
+    n_traced_faces : int, faces[:n_traced_faces] are traced, the rest are twins;
+        default: all faces. A hit on the back of traced face f with face_twin[f] >= 0
+        shades with face face_twin[f], barycentric weights (1-u-v, u, v) on (a, b, c)
+        becoming (1-u-v, v, u) on its vertices (a', c', b').
     order, samples, bounces, seed : int
     mode : str, "unshadowed" | "shadowed" | "interreflected"
     scene_hash : str, sha256 hex of the scene and mesh files
@@ -74,6 +83,8 @@ class TransferData:
     prt_version: str = prt.__version__
     convention: str = prt.CONVENTION
     format_version: int = FORMAT_VERSION
+    face_twin: np.ndarray | None = None
+    n_traced_faces: int | None = None
 
     def __post_init__(self):
         self.coeffs = np.asarray(self.coeffs)
@@ -86,6 +97,11 @@ class TransferData:
         self.object_id = np.asarray(self.object_id, dtype=np.int32)
         self.double_sided = np.asarray(self.double_sided, dtype=bool)
         self.object_names = [str(n) for n in self.object_names]
+        F = self.faces.shape[0] if self.faces.ndim == 2 else 0
+        if self.face_twin is None:
+            self.face_twin = np.full(F, -1, dtype=np.int32)
+        self.face_twin = np.asarray(self.face_twin, dtype=np.int32)
+        self.n_traced_faces = F if self.n_traced_faces is None else int(self.n_traced_faces)
         _check(self, "transfer data")
 
 
@@ -108,8 +124,22 @@ def _check(d, where):
         problems.append(f"faces {d.faces.shape}")
     elif d.faces.size and (d.faces.min() < 0 or d.faces.max() >= V):
         problems.append("face indices out of range")
-    if d.double_sided.shape != (d.faces.shape[0],):
+    n_f = d.faces.shape[0]
+    if d.double_sided.shape != (n_f,):
         problems.append(f"double_sided {d.double_sided.shape}")
+    tw = d.face_twin
+    if tw.shape != (n_f,):
+        problems.append(f"face_twin {tw.shape}")
+    elif not 0 <= d.n_traced_faces <= n_f:
+        problems.append(f"n_traced_faces {d.n_traced_faces} of {n_f} faces")
+    elif n_f:
+        has = np.flatnonzero(tw >= 0)
+        if (tw.min() < -1 or tw.max() >= n_f or np.any(tw[tw[has]] != has)
+                or np.any(tw[has] == has) or np.any(tw[d.n_traced_faces:] < 0)
+                or np.any(tw[d.n_traced_faces:] >= d.n_traced_faces)
+                or np.any((tw[:d.n_traced_faces] >= 0)
+                          & (tw[:d.n_traced_faces] < d.n_traced_faces))):
+            problems.append("face_twin does not pair traced faces with twins both ways")
     if problems:
         raise PrtError(f"{where}: inconsistent shapes: {'; '.join(problems)}")
 
@@ -136,6 +166,8 @@ def save(path, data: TransferData) -> None:
         "object_id": data.object_id,
         "double_sided": data.double_sided,
         "object_names": np.array(data.object_names, dtype=np.str_).reshape(-1),
+        "face_twin": data.face_twin,
+        "n_traced_faces": np.int64(data.n_traced_faces),
     }
     with atomic.atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
@@ -166,37 +198,59 @@ def load(path, scene_hash=None) -> TransferData:
     if not path.is_file():
         raise PrtError(f"transfer file {str(path)!r} not found")
     try:
-        # our own handle: numpy leaks its file when the zip directory is unreadable
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-            files = set(z.files)
-            if "format_version" not in files:
-                raise PrtError(f"{path}: not a prt transfer file (no format_version)")
-            version = int(z["format_version"])
-            if version != FORMAT_VERSION:
-                raise PrtError(f"{path}: transfer format version {version}, but this prt "
-                               f"reads version {FORMAT_VERSION}: re-run prt precompute")
-            missing = [k for k in _SCALARS + _ARRAYS if k not in files]
-            if missing:
-                raise PrtError(f"{path}: transfer file lacks {', '.join(missing)}")
-            convention = str(z["convention"])
-            if convention != prt.CONVENTION:
-                raise PrtError(f"{path}: convention {convention!r} differs from this prt's "
-                               f"{prt.CONVENTION!r}: re-run prt precompute")
-            file_hash = str(z["scene_hash"])
-            if scene_hash is not None and file_hash != scene_hash:
-                raise PrtError(f"{path}: scene hash {file_hash[:12]}... does not match the "
-                               f"scene's {scene_hash[:12]}... (the scene or a mesh changed "
-                               "since the precompute): re-run prt precompute")
-            return TransferData(
-                coeffs=z["coeffs"], positions=z["positions"], normals=z["normals"],
-                faces=z["faces"], albedo=z["albedo"], object_id=z["object_id"],
-                double_sided=z["double_sided"], object_names=list(z["object_names"]),
-                order=int(z["order"]), mode=str(z["mode"]), samples=int(z["samples"]),
-                bounces=int(z["bounces"]), seed=int(z["seed"]), scene_hash=file_hash,
-                prt_version=str(z["prt_version"]), convention=convention,
-                format_version=version)
+        # read the zip ourselves: numpy.load guesses the format of a non-zip file and
+        # then blames pickles, which says nothing useful about a garbage file
+        with zipfile.ZipFile(path) as zf:
+            return _read(path, zf, scene_hash)
     except PrtError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+    except _UNREADABLE as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise PrtError(f"{path}: corrupt or unreadable transfer file: {msg}") from None
+        raise PrtError(f"{path}: not a prt transfer file, or truncated or corrupt "
+                       f"({type(exc).__name__}: {msg})") from None
+
+
+#: What reading a foreign, truncated or damaged file can raise: zip structure and CRC
+#: errors, deflate errors, .npy header errors, short reads, odd member contents.
+_UNREADABLE = (OSError, EOFError, ValueError, TypeError, KeyError, IndexError,
+               zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, NotImplementedError,
+               RuntimeError, UnicodeDecodeError, OverflowError)
+
+
+def _read(path, zf, scene_hash):
+    files = {n[:-4] for n in zf.namelist() if n.endswith(".npy")}
+
+    def z(name):
+        with zf.open(name + ".npy") as f:
+            return np.lib.format.read_array(f, allow_pickle=False)
+
+    if "format_version" not in files:
+        raise PrtError(f"{path}: not a prt transfer file (no format_version)")
+    version = int(z("format_version"))
+    if version != FORMAT_VERSION:
+        raise PrtError(f"{path}: transfer format version {version}, but this prt "
+                       f"reads version {FORMAT_VERSION}: re-run prt precompute")
+    missing = [k for k in _SCALARS + _ARRAYS if k not in files]
+    if missing:
+        raise PrtError(f"{path}: transfer file lacks {', '.join(missing)}")
+    convention = str(z("convention"))
+    if convention != prt.CONVENTION:
+        raise PrtError(f"{path}: convention {convention!r} differs from this prt's "
+                       f"{prt.CONVENTION!r}: re-run prt precompute")
+    file_hash = str(z("scene_hash"))
+    if scene_hash is not None and file_hash != scene_hash:
+        raise PrtError(f"{path}: scene hash {file_hash[:12]}... does not match the "
+                       f"scene's {scene_hash[:12]}... (the scene or a mesh changed "
+                       "since the precompute): re-run prt precompute")
+    try:
+        return TransferData(
+            coeffs=z("coeffs"), positions=z("positions"), normals=z("normals"),
+            faces=z("faces"), albedo=z("albedo"), object_id=z("object_id"),
+            double_sided=z("double_sided"), object_names=list(z("object_names")),
+            order=int(z("order")), mode=str(z("mode")), samples=int(z("samples")),
+            bounces=int(z("bounces")), seed=int(z("seed")), scene_hash=file_hash,
+            prt_version=str(z("prt_version")), convention=convention,
+            format_version=version, face_twin=z("face_twin"),
+            n_traced_faces=int(z("n_traced_faces")))
+    except PrtError as exc:  # inconsistent contents: say which file
+        raise PrtError(f"{path}: corrupt transfer file: {exc}") from None

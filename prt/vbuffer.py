@@ -16,6 +16,18 @@ box filter over the pixel), and the background is blended in by coverage:
 The surface term is the box-filtered radiance of the covered part of the pixel, so edges
 are antialiased; the background B is taken at the pixel centre.
 
+Double-sided surfaces are stored as two one-sided layers (``prt.scene.SceneMesh``): every
+double-sided face f has a twin face ``face_twin[f]`` over twin vertices (same positions,
+negated normals, their own transfer) and reversed winding, and only the original faces
+are traced. A sample that hits the back of f (geometric normal by winding pointing away
+from the camera: dot(n_g, d) > 0) is moved onto the twin when f has one, so it shows the
+other side's radiance; its barycentrics are remapped for the reversed winding: weights
+(1-u-v, u, v) on (a, b, c) are weights (1-u-v, v, u) on the twin (a', c', b'), i.e. u
+and v swap. A back hit on a single-sided face keeps its face: it shows the interpolated
+radiance of the face's (front-side) vertices, as if seen from the front; there is no
+back-face culling (the reference path tracer makes such backs black, but a closed,
+consistently wound mesh never shows its back faces to a camera outside it).
+
 Arrays: prim, u, v (H, W, spp); alpha (H, W) float32; images (H, W, 3) float32, row 0 at
 the top.
 """
@@ -72,6 +84,61 @@ def _resolve_kernel(prim, bu, bv, faces, values, background, out):
             out[i, j, 2] = b * inv + m * background[bi, bj, 2]
 
 
+@pjit
+def _twin_kernel(prim, bu, bv, dirs, positions, faces, face_twin):
+    """In place: samples on the back of a face with a twin move to the twin, u <-> v.
+
+    prim, bu, bv (N,), dirs (N, 3) float64 ray directions, positions (V, 3) float64,
+    faces (F, 3) int32, face_twin (F,) int32 (-1 = none).
+    """
+    for s in prange(prim.shape[0]):
+        f = prim[s]
+        if f < 0 or face_twin[f] < 0:
+            continue
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        e1x = positions[b, 0] - positions[a, 0]
+        e1y = positions[b, 1] - positions[a, 1]
+        e1z = positions[b, 2] - positions[a, 2]
+        e2x = positions[c, 0] - positions[a, 0]
+        e2y = positions[c, 1] - positions[a, 1]
+        e2z = positions[c, 2] - positions[a, 2]
+        # n_g = e1 x e2 (counter-clockwise winding = front)
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        if nx * dirs[s, 0] + ny * dirs[s, 1] + nz * dirs[s, 2] > 0.0:
+            prim[s] = face_twin[f]
+            t = bu[s]
+            bu[s] = bv[s]
+            bv[s] = t
+
+
+def _twin_arrays(positions, faces, face_twin, n_traced):
+    """Validated C-contiguous (positions, faces, face_twin) for :func:`_twin_kernel`."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    faces = np.asarray(faces)
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        raise PrtError(f"faces must be an (F, 3) integer array, got {faces.dtype} "
+                       f"{faces.shape}")
+    F = faces.shape[0]
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise PrtError(f"positions must have shape (V, 3), got {positions.shape}")
+    if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[0]):
+        raise PrtError(f"faces index vertices outside [0, {positions.shape[0]})")
+    face_twin = np.asarray(face_twin)
+    if face_twin.shape != (F,) or not np.issubdtype(face_twin.dtype, np.integer):
+        raise PrtError(f"face_twin must be an ({F},) integer array, got {face_twin.dtype} "
+                       f"{face_twin.shape}")
+    if not 1 <= n_traced <= F:
+        raise PrtError(f"n_traced_faces must be in [1, {F}], got {n_traced}")
+    if F and (face_twin.min() < -1 or face_twin.max() >= F):
+        raise PrtError(f"face_twin entries must be -1 or face indices in [0, {F})")
+    return (positions, np.ascontiguousarray(faces, dtype=np.int32),
+            np.ascontiguousarray(face_twin, dtype=np.int32))
+
+
 @dataclass(frozen=True, eq=False)
 class VisibilityBuffer:
     """Per-sample primary hits of one camera.
@@ -119,15 +186,19 @@ class VisibilityBuffer:
         return self.prim.shape[2]
 
     @classmethod
-    def trace(cls, camera, scene, spp=DEFAULT_SPP, seed=0):
+    def trace(cls, camera, scene, spp=DEFAULT_SPP, seed=0, twins=None):
         """Trace ``spp`` primary rays per pixel of ``camera`` against ``scene``.
 
         Parameters
         ----------
         camera : prt.camera.Camera
-        scene : prt.raycast.RayScene
+        scene : prt.raycast.RayScene of the traced faces (``faces[:n_traced_faces]``)
         spp : int, samples per pixel (a perfect square gives a stratified grid)
         seed : int, for jittered sample positions when spp is not a square
+        twins : (positions (V, 3), faces (F, 3), face_twin (F,)), optional
+            The whole mesh, twin faces included (the traced ones first, as in
+            ``scene``). Back hits on faces with a twin move to the twin (module
+            docstring) and the buffer's face ids then refer to all F faces.
 
         Returns
         -------
@@ -139,10 +210,19 @@ class VisibilityBuffer:
         H, W = camera.height, camera.width
         origins, dirs = camera.rays(spp, seed)
         hits = scene.intersect(origins, dirs)
+        prim, bu, bv = hits.prim, hits.u, hits.v
+        n_faces = scene.n_faces
+        if twins is not None:
+            positions, faces, face_twin = _twin_arrays(*twins, scene.n_faces)
+            n_faces = faces.shape[0]
+            if np.any(face_twin[:scene.n_faces] >= 0):
+                prim, bu, bv = (np.ascontiguousarray(a).copy() for a in (prim, bu, bv))
+                _twin_kernel(prim, bu, bv, np.ascontiguousarray(dirs, dtype=np.float64),
+                             positions, faces, face_twin)
         shape = (H, W, spp)
         _, centre = camera.rays(1)
-        return cls(hits.prim.reshape(shape), hits.u.reshape(shape), hits.v.reshape(shape),
-                   scene.n_faces, centre.reshape(H, W, 3))
+        return cls(prim.reshape(shape), bu.reshape(shape), bv.reshape(shape),
+                   n_faces, centre.reshape(H, W, 3))
 
     def resolve(self, faces, values, background=(0.0, 0.0, 0.0), out=None):
         """One image from per-vertex values: interpolate, box-filter, composite.

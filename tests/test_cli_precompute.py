@@ -56,6 +56,25 @@ def test_precompute_writes_a_loadable_file_and_a_summary(scene_file, tmp_path, c
     assert not checkpoint_folder(out).exists()
 
 
+def test_double_sided_object_is_written_with_its_twin_layer(scene_file, tmp_path):
+    text = scene_file.read_text().replace('albedo = [0.6, 0.6, 0.6]\n',
+                                          'albedo = [0.6, 0.6, 0.6]\ndouble_sided = true\n')
+    text = text.replace("resolution = 90", "resolution = 8")
+    scene_file.write_text(text)
+    out = tmp_path / "two.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out), "-q"]) == 0
+    d = transferfile.load(out)
+    m = scenemod.load(scene_file).build()
+    n_ball = len(trimesh.creation.icosphere(4).faces)
+    assert d.n_traced_faces == n_ball + 128 == m.n_traced_faces
+    np.testing.assert_array_equal(d.face_twin, m.face_twin)
+    assert d.faces.shape[0] == n_ball + 128 + n_ball
+    # the ball's outside (its first vertices) and inside (twins) differ: the inside of
+    # a closed ball sees nothing
+    V = d.positions.shape[0]
+    assert d.coeffs.shape == (V, 9) and np.all(d.coeffs[-1] == 0.0) and d.coeffs[0, 0] > 0
+
+
 def test_overrides_and_byte_identical_reruns(scene_file, tmp_path):
     args = ["precompute", str(scene_file), "--mode", "interreflected", "--order", "2",
             "--samples", "8", "--bounces", "1", "--seed", "5", "-q"]

@@ -151,3 +151,62 @@ def test_missing_transfer_and_usage_errors(scene, capsys):
     assert main(["relight", str(scene / "scene.toml"), "-t", str(scene / "t.npz"),
                  "--frames", "0", "-o", str(scene / "f")]) == 1
     assert "--frames" in capsys.readouterr().err
+
+
+SHEET = """
+[camera]
+origin = [0.0, {y}, 0.0]
+target = [0.0, 0.0, 0.0]
+up = [0.0, 0.0, -1.0]
+vfov = 45.0
+width = 16
+height = 12
+
+[lighting]
+envmap = "sky.exr"
+
+[transfer]
+order = 3
+mode = "shadowed"
+samples = 64
+
+[[object]]
+name = "sheet"
+mesh = "sheet.ply"
+albedo = [1.0, 1.0, 1.0]
+double_sided = {double_sided}
+"""
+
+
+@pytest.mark.parametrize("double_sided", [True, False])
+def test_sheet_lit_from_above_through_the_cli(tmp_path, double_sided):
+    # A horizontal 2 x 2 sheet (front +Y) under radiance 1 from the upper hemisphere
+    # only, seen from 1.5 below and above (the 45 degree view stays on the sheet).
+    # Order 3: the step's coefficients are L00 = 2 pi Y00, L10 = pi sqrt(3 / 4 pi),
+    # L20 = 0 (the map's row boundary lies on the horizon, so the lat-long projection is
+    # exact), and with the clamped-cosine transfer (A0, A1 = pi, 2 pi / 3) the normal
+    # -Y gets E = pi/2 - pi/2 = 0 and +Y gets E = pi/2 + pi/2 = pi, i.e. radiance 0
+    # below and albedo * 1 above, to float32 rounding: nothing occludes either side.
+    v = np.array([[-1, 0, 1], [1, 0, 1], [1, 0, -1], [-1, 0, -1]], float)  # CCW from +Y
+    trimesh.Trimesh(v, [[0, 1, 2], [0, 2, 3]], process=False).export(tmp_path / "sheet.ply")
+    sky = np.zeros((16, 32, 3), np.float32)
+    sky[:8] = 1.0
+    exr.write(tmp_path / "sky.exr", sky, {"envmap": "latlong"})
+    flag = "true" if double_sided else "false"
+    for name, y in (("below", -1.5), ("above", 1.5)):
+        (tmp_path / f"{name}.toml").write_text(SHEET.format(y=y, double_sided=flag))
+    t = str(tmp_path / "t.npz")
+    assert main(["precompute", str(tmp_path / "below.toml"), "-o", t, "-q"]) == 0
+    px = {}
+    for name in ("below", "above"):
+        out = tmp_path / f"{name}.exr"
+        assert main(["render", str(tmp_path / f"{name}.toml"), "-t", t, "-o", str(out),
+                     "--background", "black", "-q"]) == 0
+        px[name] = exr.read(out).pixels
+    np.testing.assert_allclose(px["above"], 1.0, atol=1e-5)
+    if double_sided:
+        # the twin layer's own transfer: the underside is dark
+        np.testing.assert_allclose(px["below"], 0.0, atol=1e-5)
+    else:
+        # documented (prt.vbuffer): the back of a one-sided face shows its front
+        np.testing.assert_allclose(px["below"], 1.0, atol=1e-5)

@@ -95,3 +95,23 @@ def test_bad_input(quad):
         RayScene(np.zeros((3, 3)), np.array([[0, 1, 5]]))
     with pytest.raises(PrtError, match="NaN"):
         RayScene(np.full((3, 3), np.nan), np.array([[0, 1, 2]]))
+
+
+def test_copy_hits_kernel_matches_python():
+    from prt.raycast import _copy_hits_kernel
+
+    p = np.array([3, -1, 0, -1], np.int32)
+    ru = np.array([0.1, 7.0, 0.3, -2.0], np.float32)
+    rv = np.array([0.2, 8.0, 0.4, 5.0], np.float32)
+    rt = np.array([1.5, 1e30, 2.5, 3.0], np.float32)
+    outs = []
+    for k in (_copy_hits_kernel, _copy_hits_kernel.py_func):
+        o = (np.empty(4, np.int32), np.empty(4, np.float32), np.empty(4, np.float32),
+             np.empty(4, np.float32))
+        k(p, ru, rv, rt, *o)
+        outs.append(o)
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    prim, u, v, t = outs[0]
+    assert prim.tolist() == [3, -1, 0, -1] and u.tolist() == [ru[0], 0, ru[2], 0]
+    assert v.tolist() == [rv[0], 0, rv[2], 0] and t[0] == rt[0] and np.isinf(t[[1, 3]]).all()

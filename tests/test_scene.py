@@ -112,8 +112,10 @@ def test_matrix_equals_trs_and_mirror_keeps_normals_outside(folder):
     np.testing.assert_allclose(mat.objects[0].matrix, M, atol=1e-15)
     mirror = BASE.format(extra="").replace("scale = 2.0", "scale = [-1.0, 1.0, 1.0]")
     m = scene.load(write(folder, mirror, "mirror.toml")).build()
-    c = m.positions - [1.0, 2.0, 3.0]
-    assert np.all(np.sum(m.normals * c, axis=1) > 0)
+    front = m.faces[:m.n_traced_faces].max() + 1  # the twin layer faces inwards
+    c = m.positions[:front] - [1.0, 2.0, 3.0]
+    assert np.all(np.sum(m.normals[:front] * c, axis=1) > 0)
+    assert np.all(np.sum(m.normals[front:] * c, axis=1) < 0)
 
 
 def test_defaults_and_optional_tables(folder):
@@ -218,8 +220,9 @@ def test_non_uniform_scale_gives_the_ellipsoids_normals(folder):
     text = BASE.format(extra="").replace("scale = 2.0", "scale = [2.0, 1.0, 1.0]")
     text = text.replace("rotate = { axis = [0, 1, 0], degrees = 90 }\n", "")
     m = scene.load(write(folder, text)).build()
-    p = m.positions - [1.0, 2.0, 3.0]
+    front = m.faces[:m.n_traced_faces].max() + 1  # the traced layer (twins are negated)
+    p = m.positions[:front] - [1.0, 2.0, 3.0]
     g = p * [0.25, 1.0, 1.0]
     g /= np.linalg.norm(g, axis=1, keepdims=True)
-    angle = np.degrees(np.arccos(np.clip(np.sum(g * m.normals, axis=1), -1, 1)))
+    angle = np.degrees(np.arccos(np.clip(np.sum(g * m.normals[:front], axis=1), -1, 1)))
     assert angle.max() < 2.0

@@ -22,13 +22,14 @@ from helpers import gauss_sphere
 
 from prt import mesh as meshmod
 from prt import sh, transfer
-from prt.scene import SceneMesh
+from prt.scene import SceneMesh, with_twins
 
 SQRT_PI = math.sqrt(math.pi)
 
 
 def scene_mesh(parts):
-    """A SceneMesh from (vertices, faces, albedo (3,), double_sided) parts."""
+    """A SceneMesh from (vertices, faces, albedo (3,), double_sided) parts, with the twin
+    layer of the double-sided parts after all of them (as Scene.build makes it)."""
     P, N, F, A, ids, D = [], [], [], [], [], []
     offset = 0
     for k, (v, f, albedo, two) in enumerate(parts):
@@ -39,9 +40,9 @@ def scene_mesh(parts):
         ids.append(np.full(len(v), k, dtype=np.int32))
         D.append(np.full(len(f), two, dtype=bool))
         offset += len(v)
-    return SceneMesh(np.concatenate(P), np.concatenate(N), np.concatenate(F),
-                     np.concatenate(A).astype(np.float32), np.concatenate(ids),
-                     np.concatenate(D), names=[str(k) for k in range(len(parts))])
+    return with_twins(SceneMesh(np.concatenate(P), np.concatenate(N), np.concatenate(F),
+                                np.concatenate(A).astype(np.float32), np.concatenate(ids),
+                                np.concatenate(D), names=[str(k) for k in range(len(parts))]))
 
 
 def radiance_const(coeffs, albedo):
@@ -123,7 +124,7 @@ def test_floor_inside_a_closed_box_sees_nothing(mode):
 def test_double_sided_back_faces_reflect_single_sided_do_not():
     """A floor under a ceiling whose normal points up (away from the floor): the floor
     sees the ceiling's back. Single-sided, that back is black; double-sided, it
-    reflects (with the ceiling vertices' own transfer)."""
+    reflects with the transfer of the ceiling's twin (underside) vertices."""
     fv, ff = meshmod.ground_plane([0, 0, 0], [1, 1], 4)
     cv, cf = meshmod.ground_plane([0, 0.2, 0], [3, 3], 4)
     out = {}
@@ -137,7 +138,7 @@ def test_double_sided_back_faces_reflect_single_sided_do_not():
     d, ir = out[False]
     np.testing.assert_array_equal(ir[floor, :, 0], d[floor])  # no bounce light
     d2, ir2 = out[True]
-    np.testing.assert_array_equal(d2, d)  # occlusion is the same either way
+    np.testing.assert_array_equal(d2[:len(d)], d)  # occlusion is the same either way
     assert np.all(ir2[floor, 0, 0] > d2[floor, 0] + 0.1)
 
 
@@ -226,6 +227,25 @@ def test_integrating_sphere_tolerance_mode_reaches_the_limit():
     assert 8 <= res.bounces <= 16
     L = radiance_const(res.coeffs, rho)[~rim]
     assert abs(L.mean() / limit - 1) < 0.01
+
+
+def test_tolerance_mode_stops_each_channel_at_its_own_bounce():
+    """Channels are bounced together but converge separately: with albedo (0.2, 0.5,
+    0.8) the ratio of successive terms q_c = rho_c (1 - f) differs, so the tolerance is
+    reached after more bounces for brighter channels. Each channel must equal, bit for
+    bit, the fixed-bounce result of its own bounce count (channels never mix), and the
+    counts must grow with albedo, the largest being the bounces reported."""
+    v, f, _, _ = _integrating_sphere()
+    m = scene_mesh([(v, f, [0.2, 0.5, 0.8], False)])
+    kw = dict(order=1, mode="interreflected", samples=64, seed=0)
+    res = transfer.compute(m, tolerance=1e-3, **kw)
+    fixed = [transfer.compute(m, bounces=b, **kw).coeffs for b in range(res.bounces + 1)]
+    counts = []
+    for c in range(3):
+        same = [b for b, x in enumerate(fixed) if np.array_equal(x[..., c], res.coeffs[..., c])]
+        assert len(same) == 1, (c, same)
+        counts.append(same[0])
+    assert counts[0] < counts[1] < counts[2] == res.bounces, counts
 
 
 def test_energy_no_vertex_brighter_than_the_environment_and_bounces_only_add():

@@ -110,21 +110,46 @@ def test_kernels_match_their_python_versions(scene):
     v = np.full(32, 0.5, np.float32)
     fn = np.cross(P[scene.faces[:, 1]] - P[scene.faces[:, 0]],
                   P[scene.faces[:, 2]] - P[scene.faces[:, 0]])
-    two = np.zeros(len(scene.faces), bool)
+    twin = np.full(len(scene.faces), -1, np.int64)  # no twins: back hits gather nothing
     res = []
     for k in (transfer._hit_rows_kernel, transfer._hit_rows_kernel.py_func):
-        ip, c, w = np.empty(5, np.int64), np.empty(96, np.int64), np.empty(96)
-        nnz = k(prim, u, v, D, scene.faces, fn, two, 8, ip, c, w)
+        ip, c, w = np.empty(5, np.int64), np.empty(96, np.int32), np.empty(96)
+        slot = np.full(len(P), -1, np.int64)
+        nnz = k(prim, u, v, D, scene.faces, fn, twin, 8, slot, ip, c, w)
+        assert np.all(slot == -1)  # the workspace is left clean for the next chunk
         res.append((ip.copy(), c[:nnz].copy(), w[:nnz].copy()))
     for a, b in zip(*res, strict=True):
         np.testing.assert_array_equal(a, b)
     ip, c, w = res[0]
     assert np.all(np.diff(ip) >= 0) and np.all(w > 0) and w.sum() <= 4 * 1.0 + 1e-12
-    x = np.arange(len(P) * 2, dtype=float).reshape(-1, 2)
-    y1, y2 = np.empty((4, 2)), np.empty((4, 2))
-    transfer._apply_kernel(ip, c.astype(np.int32), w.astype(np.float32), x, y1)
-    transfer._apply_kernel.py_func(ip, c.astype(np.int32), w.astype(np.float32), x, y2)
-    np.testing.assert_allclose(y1, y2, rtol=1e-15)
+    # one bounce of 2 coefficients x 3 channels, channel 1 inactive
+    V = len(P)
+    rng = np.random.default_rng(1)
+    rho, T0 = rng.random((V, 3)), rng.normal(size=(V, 2))
+    active = np.array([True, False, True])
+    ipv = np.r_[ip, np.full(V - 4, ip[-1])]  # rows for 4 vertices: a V x V operator
+    outs = []
+    for init, kern in ((transfer._bounce_init_kernel, transfer._bounce_kernel),
+                       (transfer._bounce_init_kernel.py_func, transfer._bounce_kernel.py_func)):
+        tot, lit, nxt, peak = (np.empty((V, 6)), np.empty((V, 6)), np.empty((V, 6)),
+                               np.empty((V, 2, 3)))
+        init(T0, rho, tot, lit)
+        kern(ipv, c.astype(np.int32), w.astype(np.float32), lit, rho, active, tot, nxt, peak)
+        outs.append((tot, nxt, peak))
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-15)
+    # against dense numpy: B (rho T0) per channel
+    Bd = np.zeros((4, V))
+    for r in range(4):
+        for e in range(ip[r], ip[r + 1]):
+            Bd[r, c[e]] += np.float32(w[e])
+    tot, nxt, peak = outs[0]
+    for ch in range(3):
+        cur = Bd @ (rho[:, ch:ch + 1] * T0)
+        want = T0[:4] + cur if active[ch] else T0[:4]
+        np.testing.assert_allclose(tot[:4, ch::3], want, rtol=1e-12, atol=1e-15)
+        want_next = rho[:4, ch:ch + 1] * cur if active[ch] else 0.0 * cur
+        np.testing.assert_allclose(nxt[:4, ch::3], want_next, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize(("kw", "match"), [

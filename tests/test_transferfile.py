@@ -11,11 +11,11 @@ from prt import transferfile
 from prt.errors import PrtError
 
 
-def sample(mode="interreflected", order=3, V=10, F=6):
+def sample(mode="interreflected", order=3, V=10, F=6, **extra):
     rng = np.random.default_rng(3)
     C = order * order
     shape = (V, C, 3) if mode == "interreflected" else (V, C)
-    return transferfile.TransferData(
+    return transferfile.TransferData(**extra,
         coeffs=rng.normal(size=shape), positions=rng.normal(size=(V, 3)),
         normals=np.tile([0, 1.0, 0], (V, 1)), faces=rng.integers(0, V, (F, 3)),
         albedo=np.full((V, 3), 0.5), object_id=np.zeros(V, int),
@@ -30,7 +30,7 @@ def test_round_trip(tmp_path, mode):
     transferfile.save(p, d)
     r = transferfile.load(p, scene_hash="ab" * 32)
     for name in ("coeffs", "positions", "normals", "faces", "albedo", "object_id",
-                 "double_sided"):
+                 "double_sided", "face_twin"):
         a, b = getattr(d, name), getattr(r, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
     assert r.coeffs.dtype == np.float32 and r.positions.dtype == np.float64
@@ -38,9 +38,29 @@ def test_round_trip(tmp_path, mode):
     assert (r.order, r.mode, r.samples, r.bounces, r.seed) == (3, mode, 64, 2, 1)
     assert r.convention == prt.CONVENTION and r.prt_version == prt.__version__
     assert r.object_names == ["thing"]
+    # no twins given: every face single-sided and traced
+    assert r.face_twin.dtype == np.int32 and np.all(r.face_twin == -1)
+    assert r.n_traced_faces == 6
     # self-describing: plain numpy can read every entry without pickles
     with np.load(p, allow_pickle=False) as z:
-        assert str(z["convention"]) == prt.CONVENTION and int(z["format_version"]) == 1
+        assert str(z["convention"]) == prt.CONVENTION and int(z["format_version"]) == 2
+
+
+def test_twins_round_trip_and_are_validated(tmp_path):
+    # faces 0, 1 traced (1 double-sided), face 2 the twin of face 1
+    tw = np.array([-1, 2, 1])
+    d = sample(F=3, face_twin=tw, n_traced_faces=2)
+    transferfile.save(tmp_path / "t.npz", d)
+    r = transferfile.load(tmp_path / "t.npz")
+    np.testing.assert_array_equal(r.face_twin, tw)
+    assert r.n_traced_faces == 2
+    for twin, n in (([-1, 2, 2], 2), ([-1, 2, 1], 3), ([-1, 2], 2), ([-1, 1, -1], 2)):
+        with pytest.raises(PrtError, match="face_twin|n_traced_faces"):
+            sample(F=3, face_twin=np.array(twin), n_traced_faces=n)
+    # a file whose twins do not pair up is refused as corrupt, naming the file
+    _rewrite(tmp_path / "t.npz", tmp_path / "bad.npz", face_twin=np.array([0, 2, 1], np.int32))
+    with pytest.raises(PrtError, match=r"bad\.npz: corrupt transfer file.*face_twin"):
+        transferfile.load(tmp_path / "bad.npz")
 
 
 def test_same_data_same_bytes_and_float16(tmp_path):
@@ -62,7 +82,8 @@ def _rewrite(src, dst, **changes):
 
 
 @pytest.mark.parametrize(("change", "match"), [
-    ({"format_version": np.int64(99)}, "format version 99.*reads version 1"),
+    ({"format_version": np.int64(99)}, "format version 99.*reads version 2"),
+    ({"format_version": np.int64(1)}, "format version 1.*re-run prt precompute"),
     ({"convention": np.str_("other-convention")}, "convention 'other-convention' differs"),
 ])
 def test_refuses_other_version_or_convention(tmp_path, change, match):
@@ -115,3 +136,44 @@ def test_write_is_atomic(tmp_path, monkeypatch):
     assert p.read_bytes() == before
     assert [f.name for f in tmp_path.iterdir()] == ["t.npz"]  # no temporary left
     assert zipfile.is_zipfile(p)
+
+
+def _unreadable(p):
+    with pytest.raises(PrtError) as info:
+        transferfile.load(p)
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith(str(p)), msg
+    assert "not a prt transfer file" in msg or "corrupt" in msg, msg
+    return msg
+
+
+def test_every_unreadable_file_is_a_one_line_error_naming_it(tmp_path):
+    rng = np.random.default_rng(0)
+    cases = {
+        "garbage.npz": b"not a zip at all",
+        "random.npz": rng.integers(0, 256, 4096, dtype=np.uint8).tobytes(),
+        "empty.npz": b"",
+        "npy.npz": b"\x93NUMPY\x01\x00",  # a truncated bare .npy header
+    }
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+        msg = _unreadable(tmp_path / name)
+        # numpy.load's guess for a non-zip file ("pickled data") would mislead
+        assert "not a prt transfer file" in msg and "pickle" not in msg, msg
+    # a zip of something else, and an .npz holding a pickled object member
+    with zipfile.ZipFile(tmp_path / "text.npz", "w") as zf:
+        zf.writestr("format_version.npy", "hello")
+    _unreadable(tmp_path / "text.npz")
+    transferfile.save(tmp_path / "a.npz", sample())
+    _rewrite(tmp_path / "a.npz", tmp_path / "obj.npz",
+             coeffs=np.array([{"a": 1}], dtype=object))
+    _unreadable(tmp_path / "obj.npz")
+    # cut anywhere, or with a flipped byte inside a member (CRC / header damage)
+    data = (tmp_path / "a.npz").read_bytes()
+    for k, cut in enumerate((10, 100, len(data) // 3, len(data) - 30, len(data) - 1)):
+        (tmp_path / f"cut{k}.npz").write_bytes(data[:cut])
+        _unreadable(tmp_path / f"cut{k}.npz")
+    at = data.index(b"\x93NUMPY", data.index(b"coeffs.npy")) + 200
+    flipped = data[:at] + bytes([data[at] ^ 0xFF]) + data[at + 1:]
+    (tmp_path / "flip.npz").write_bytes(flipped)
+    _unreadable(tmp_path / "flip.npz")

@@ -100,7 +100,8 @@ def run(args):
         coeffs=coeffs, positions=mesh.positions, normals=mesh.normals, faces=mesh.faces,
         albedo=mesh.albedo, object_id=mesh.object_id, double_sided=mesh.double_sided,
         object_names=mesh.names, order=res.order, mode=res.mode, samples=res.samples,
-        bounces=res.bounces, seed=res.seed, scene_hash=sc.hash)
+        bounces=res.bounces, seed=res.seed, scene_hash=sc.hash, face_twin=mesh.face_twin,
+        n_traced_faces=mesh.n_traced_faces)
     transferfile.save(out, data)
     rate = res.rays / res.seconds if res.seconds > 0 else 0.0
     if not quiet:
