@@ -210,12 +210,13 @@ class Renderer:
         self.timings = {}
 
     @classmethod
-    def from_transfer(cls, data, camera, spp=DEFAULT_SPP):
+    def from_transfer(cls, data, camera, spp=DEFAULT_SPP, scene=None):
         """From a ``prt.transferfile.TransferData`` (coeffs, positions, faces, albedo, and
         ``face_twin`` / ``n_traced_faces`` when the file has them: older files have no
-        twins)."""
+        twins). ``scene``: an Embree scene of the traced faces to share between
+        renderers of the same geometry."""
         return cls(camera, data.positions, data.faces, data.coeffs, data.albedo, spp,
-                   face_twin=getattr(data, "face_twin", None),
+                   scene=scene, face_twin=getattr(data, "face_twin", None),
                    n_traced_faces=getattr(data, "n_traced_faces", None))
 
     @property

@@ -23,10 +23,10 @@ are traced. A sample that hits the back of f (geometric normal by winding pointi
 from the camera: dot(n_g, d) > 0) is moved onto the twin when f has one, so it shows the
 other side's radiance; its barycentrics are remapped for the reversed winding: weights
 (1-u-v, u, v) on (a, b, c) are weights (1-u-v, v, u) on the twin (a', c', b'), i.e. u
-and v swap. A back hit on a single-sided face keeps its face: it shows the interpolated
-radiance of the face's (front-side) vertices, as if seen from the front; there is no
-back-face culling (the reference path tracer makes such backs black, but a closed,
-consistently wound mesh never shows its back faces to a camera outside it).
+and v swap. A back hit on a single-sided face is black (prim = :data:`BACK`): a
+one-sided diffuse surface reflects nothing from its back, as in the precompute (whose
+bounce rays gather nothing there) and in Mitsuba 3's one-sided ``diffuse`` BSDF. The
+sample still covers the pixel: the background does not show through it.
 
 Arrays: prim, u, v (H, W, spp); alpha (H, W) float32; images (H, W, 3) float32, row 0 at
 the top.
@@ -40,7 +40,10 @@ from numba import prange
 from prt._jit import pjit
 from prt.errors import PrtError
 
-__all__ = ["VisibilityBuffer", "DEFAULT_SPP"]
+__all__ = ["VisibilityBuffer", "DEFAULT_SPP", "BACK"]
+
+#: ``prim`` value of a sample that sees the back of a single-sided face: covered, black.
+BACK = -2
 
 #: Samples per pixel by default: a 2 x 2 stratified grid.
 DEFAULT_SPP = 4
@@ -65,7 +68,8 @@ def _resolve_kernel(prim, bu, bv, faces, values, background, out):
             for s in range(S):
                 f = prim[i, j, s]
                 if f < 0:
-                    miss += 1
+                    if f != BACK:  # BACK: covered but black
+                        miss += 1
                     continue
                 w1 = np.float64(bu[i, j, s])
                 w2 = np.float64(bv[i, j, s])
@@ -85,15 +89,16 @@ def _resolve_kernel(prim, bu, bv, faces, values, background, out):
 
 
 @pjit
-def _twin_kernel(prim, bu, bv, dirs, positions, faces, face_twin):
-    """In place: samples on the back of a face with a twin move to the twin, u <-> v.
+def _backface_kernel(prim, bu, bv, dirs, positions, faces, face_twin):
+    """In place: samples on the back of a face move to its twin (u <-> v), or become
+    :data:`BACK` when the face is single-sided (no twin).
 
     prim, bu, bv (N,), dirs (N, 3) float64 ray directions, positions (V, 3) float64,
     faces (F, 3) int32, face_twin (F,) int32 (-1 = none).
     """
     for s in prange(prim.shape[0]):
         f = prim[s]
-        if f < 0 or face_twin[f] < 0:
+        if f < 0:
             continue
         a = faces[f, 0]
         b = faces[f, 1]
@@ -109,10 +114,13 @@ def _twin_kernel(prim, bu, bv, dirs, positions, faces, face_twin):
         ny = e1z * e2x - e1x * e2z
         nz = e1x * e2y - e1y * e2x
         if nx * dirs[s, 0] + ny * dirs[s, 1] + nz * dirs[s, 2] > 0.0:
-            prim[s] = face_twin[f]
-            t = bu[s]
-            bu[s] = bv[s]
-            bv[s] = t
+            if face_twin[f] >= 0:
+                prim[s] = face_twin[f]
+                t = bu[s]
+                bu[s] = bv[s]
+                bv[s] = t
+            else:
+                prim[s] = BACK
 
 
 def _twin_arrays(positions, faces, face_twin, n_traced):
@@ -145,7 +153,8 @@ class VisibilityBuffer:
 
     Attributes
     ----------
-    prim : (H, W, spp) int32, face index, -1 where the sample sees the background
+    prim : (H, W, spp) int32, face index, -1 where the sample sees the background,
+        BACK (-2) where it sees the back of a single-sided face
     u, v : (H, W, spp) float32, barycentrics of face vertices 1 and 2
     n_faces : int, number of faces the ids refer to
     directions : (H, W, 3) float64, unit view direction through each pixel centre
@@ -169,11 +178,11 @@ class VisibilityBuffer:
                 raise PrtError(f"visibility buffer {name} must be {p.shape} float32")
         if self.directions.shape != p.shape[:2] + (3,):
             raise PrtError(f"visibility buffer directions must be {p.shape[:2] + (3,)}")
-        if p.max() >= self.n_faces or p.min() < -1:
-            raise PrtError(f"visibility buffer face ids must be in [-1, {self.n_faces})")
+        if p.size and (p.max() >= self.n_faces or p.min() < BACK):
+            raise PrtError(f"visibility buffer face ids must be in [{BACK}, {self.n_faces})")
         for name in ("prim", "u", "v", "directions"):
             object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name)))
-        alpha = np.count_nonzero(p >= 0, axis=2).astype(np.float32) / p.shape[2]
+        alpha = np.count_nonzero((p >= 0) | (p == BACK), axis=2).astype(np.float32) / p.shape[2]
         object.__setattr__(self, "alpha", alpha)
 
     @property
@@ -197,8 +206,10 @@ class VisibilityBuffer:
         seed : int, for jittered sample positions when spp is not a square
         twins : (positions (V, 3), faces (F, 3), face_twin (F,)), optional
             The whole mesh, twin faces included (the traced ones first, as in
-            ``scene``). Back hits on faces with a twin move to the twin (module
-            docstring) and the buffer's face ids then refer to all F faces.
+            ``scene``). Back hits on faces with a twin move to the twin, back hits on
+            single-sided faces become :data:`BACK` (module docstring), and the
+            buffer's face ids then refer to all F faces. Without it no sample is
+            classified by side (every hit shows its face's vertices).
 
         Returns
         -------
@@ -215,9 +226,8 @@ class VisibilityBuffer:
         if twins is not None:
             positions, faces, face_twin = _twin_arrays(*twins, scene.n_faces)
             n_faces = faces.shape[0]
-            if np.any(face_twin[:scene.n_faces] >= 0):
-                prim, bu, bv = (np.ascontiguousarray(a).copy() for a in (prim, bu, bv))
-                _twin_kernel(prim, bu, bv, np.ascontiguousarray(dirs, dtype=np.float64),
+            prim, bu, bv = (np.ascontiguousarray(a).copy() for a in (prim, bu, bv))
+            _backface_kernel(prim, bu, bv, np.ascontiguousarray(dirs, dtype=np.float64),
                              positions, faces, face_twin)
         shape = (H, W, spp)
         _, centre = camera.rays(1)

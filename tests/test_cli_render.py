@@ -201,12 +201,13 @@ def test_sheet_lit_from_above_through_the_cli(tmp_path, double_sided):
     for name in ("below", "above"):
         out = tmp_path / f"{name}.exr"
         assert main(["render", str(tmp_path / f"{name}.toml"), "-t", t, "-o", str(out),
-                     "--background", "black", "-q"]) == 0
+                     "--background", "white", "-q"]) == 0
         px[name] = exr.read(out).pixels
     np.testing.assert_allclose(px["above"], 1.0, atol=1e-5)
     if double_sided:
         # the twin layer's own transfer: the underside is dark
         np.testing.assert_allclose(px["below"], 0.0, atol=1e-5)
     else:
-        # documented (prt.vbuffer): the back of a one-sided face shows its front
-        np.testing.assert_allclose(px["below"], 1.0, atol=1e-5)
+        # documented (prt.vbuffer): the back of a one-sided face is black, and it still
+        # hides the (white) background
+        np.testing.assert_allclose(px["below"], 0.0, atol=1e-5)

@@ -15,7 +15,7 @@ from prt.camera import Camera
 from prt.errors import PrtError
 from prt.raycast import RayScene
 from prt.render import Renderer
-from prt.vbuffer import VisibilityBuffer, _twin_kernel
+from prt.vbuffer import BACK, VisibilityBuffer, _backface_kernel
 
 W, H = 16, 12
 # Straight above and straight below the sheet y = 0; 90 degrees vertical field of view at
@@ -100,16 +100,22 @@ def test_twin_barycentrics_follow_the_reversed_winding():
     np.testing.assert_array_equal(vb.v, vb_top.u)
 
 
-def test_single_sided_back_shows_its_front_radiance():
-    # Documented behaviour (prt.vbuffer): no twin, no culling: the back of a one-sided
-    # face shows the interpolated radiance of its own vertices.
-    args = _sheet(np.full(4, 0.75), np.full(4, 0.25), double_sided=False)
-    r, img = _render(BELOW, *args)
-    np.testing.assert_array_equal(img, np.float32(0.75))
-    # Same with twin arrays that are all -1.
-    positions, faces, coeffs, _, _ = args
-    r, img2 = _render(BELOW, positions, faces, coeffs, np.full(2, -1), 2)
-    np.testing.assert_array_equal(img2, img)
+def test_single_sided_back_is_black_and_covers_the_background():
+    # Documented behaviour (prt.vbuffer): the back of a one-sided face reflects nothing,
+    # as in the precompute's bounce gathering and Mitsuba's one-sided diffuse BSDF; it
+    # still hides the background.
+    positions, faces, coeffs, _, _ = _sheet(np.full(4, 0.75), np.full(4, 0.25), False)
+    r = Renderer(BELOW, positions, faces, coeffs, np.ones(3), spp=4)
+    assert np.all(r.vbuffer.prim == BACK)
+    assert np.all(r.vbuffer.alpha == 1.0)
+    img = r.frame(LIGHT, background=None)
+    np.testing.assert_array_equal(img, np.float32(0.0))
+    # Same with twin arrays that are all -1; and from above the front shows as usual.
+    r2 = Renderer(BELOW, positions, faces, coeffs, np.ones(3), spp=4,
+                  face_twin=np.full(2, -1), n_traced_faces=2)
+    np.testing.assert_array_equal(r2.frame(LIGHT), img)
+    r3 = Renderer(ABOVE, positions, faces, coeffs, np.ones(3), spp=4)
+    np.testing.assert_array_equal(r3.frame(LIGHT), np.float32(0.75))
 
 
 def test_transfer_without_twin_fields_renders_as_before():
@@ -133,7 +139,7 @@ def test_twin_kernel_matches_py_func(rng):
     v = rng.random(n).astype(np.float32)
     d = rng.normal(size=(n, 3))
     outs = []
-    for fn in (_twin_kernel, _twin_kernel.py_func):
+    for fn in (_backface_kernel, _backface_kernel.py_func):
         a, b, c = prim.copy(), u.copy(), v.copy()
         fn(a, b, c, d, positions, faces, face_twin)
         outs.append((a, b, c))

@@ -249,12 +249,12 @@ def run(args):
     q = sc.lighting.rotation
     background = Background("envmap", envmaps=(env,))
     first = transfers[MODES[0]]
-    rays = RayScene(first.positions, first.faces)
+    traced = getattr(first, "n_traced_faces", None) or first.faces.shape[0]
+    rays = RayScene(first.positions, first.faces[:traced])  # twin faces are not traced
     images, renderers = {}, {}
     for mode in MODES:
-        d = transfers[mode]
-        renderers[mode] = Renderer(camera, d.positions, d.faces, d.coeffs, d.albedo,
-                                   spp=args.spp, scene=rays)
+        renderers[mode] = Renderer.from_transfer(transfers[mode], camera, spp=args.spp,
+                                                 scene=rays)
         images[mode] = renderers[mode].frame(light, rotation=q, background=background).copy()
     if exposure is None:
         exposure = auto_exposure(images["unshadowed"], renderers["unshadowed"].vbuffer.alpha)
