@@ -8,7 +8,9 @@ can be found) the line. Object transforms are composed as homogeneous 4x4 matric
 ``scale`` (applied scale, then rotate, then translate); non-invertible ones are refused.
 
 :meth:`Scene.build` loads, cleans (:func:`prt.mesh.clean`) and transforms every mesh into
-one welded world-space :class:`SceneMesh`, the input of :func:`prt.transfer.compute`.
+one welded world-space :class:`SceneMesh`, the input of :func:`prt.transfer.compute`;
+double-sided objects get a twin layer (:func:`with_twins`) so each side has its own
+transfer.
 """
 
 import hashlib

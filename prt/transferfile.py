@@ -86,6 +86,21 @@ class TransferData:
     face_twin: np.ndarray | None = None
     n_traced_faces: int | None = None
 
+    @classmethod
+    def from_result(cls, mesh, result, scene_hash, coeffs=None):
+        """Bundle a ``prt.scene.SceneMesh`` and a ``prt.transfer.TransferResult``.
+
+        ``coeffs`` overrides ``result.coeffs`` (e.g. the same values cast to float16).
+        """
+        return cls(
+            coeffs=result.coeffs if coeffs is None else coeffs, positions=mesh.positions,
+            normals=mesh.normals, faces=mesh.faces, albedo=mesh.albedo,
+            object_id=mesh.object_id, double_sided=mesh.double_sided,
+            object_names=mesh.names, order=result.order, mode=result.mode,
+            samples=result.samples, bounces=result.bounces, seed=result.seed,
+            scene_hash=scene_hash, face_twin=getattr(mesh, "face_twin", None),
+            n_traced_faces=getattr(mesh, "n_traced_faces", None))
+
     def __post_init__(self):
         self.coeffs = np.asarray(self.coeffs)
         if self.coeffs.dtype not in (np.float32, np.float16):

@@ -185,3 +185,55 @@ def test_a_shorter_rerun_leaves_one_frame_sequence(tmp_path):
     assert main(["demo", "-o", str(tmp_path), *TINY[:-3], "--frames", "2", "-q"]) == 0
     frames = sorted(p.name for p in (tmp_path / "demo" / "relight").glob("frame_*.png"))
     assert frames == ["frame_0000.png", "frame_0001.png"]
+
+
+def test_demo_of_a_double_sided_scene_shows_the_dark_underside(tmp_path):
+    """A double-sided sheet tilted toward a camera below it, lit by the shipped map: the
+    demo caches twin faces and renders the underside from the twins' own transfer, which
+    sees the darker lower hemisphere only."""
+    from pathlib import Path
+
+    import trimesh
+
+    envmap = Path(__file__).resolve().parents[1] / "scenes" / "envmaps" / "grace.exr"
+    sheet = trimesh.Trimesh([[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]],
+                            [[0, 2, 1], [0, 3, 2]], process=False)
+    sheet.export(tmp_path / "sheet.obj")
+    (tmp_path / "sheet.toml").write_text(f"""
+[camera]
+origin = [0.0, -2.0, 0.3]
+target = [0.0, 0.0, 0.0]
+vfov = 40.0
+width = 32
+height = 32
+
+[lighting]
+envmap = "{envmap.as_posix()}"
+rotate = {{ euler = [0, 180, 0] }}
+
+[transfer]
+order = 3
+mode = "shadowed"
+samples = 16
+
+[[object]]
+name = "sheet"
+mesh = "sheet.obj"
+albedo = [1.0, 1.0, 1.0]
+double_sided = true
+""")
+    assert main(["demo", "--scene", str(tmp_path / "sheet.toml"), "-o", str(tmp_path / "o"),
+                 "--size", "32x32", "--samples", "16", "--frames", "2", "-q"]) == 0
+    from prt import envmap as envmod
+    from prt import rotation, sh, zonal
+
+    # closed form: a flat white sheet, nothing occludes it, so each side's radiance is
+    # (1/pi) sum_lm A_l L_lm y_lm(n) with n = -y underneath (the twins) and +y on top
+    L = sh.rotate(envmod.project(envmod.load(envmap), 3), rotation.euler_to_quat([0, 180, 0]))
+    side = {n: zonal.directional(zonal.clamped_cosine(3), [0.0, n, 0.0]) @ L / np.pi
+            for n in (-1.0, 1.0)}
+    assert np.all(np.abs(side[1.0] - side[-1.0]) > 0.2 * side[-1.0])  # the sides differ
+    centre = (slice(12, 20), slice(12, 20))
+    for mode in ("shadowed", "unshadowed"):
+        px = exr.read(tmp_path / "o" / "demo" / f"{mode}.exr").pixels[centre]
+        np.testing.assert_allclose(px, np.broadcast_to(side[-1.0], px.shape), rtol=1e-4)

@@ -117,11 +117,7 @@ def cached_transfer(sc, mesh_fn, mode, settings, cache_dir, threads):
              "" if mode == "unshadowed" else f", {samples} rays per vertex")
     res = transfer.compute(mesh, order=order, mode=mode, samples=samples, bounces=bounces,
                            tolerance=tolerance, seed=seed, threads=threads)
-    data = transferfile.TransferData(
-        coeffs=res.coeffs, positions=mesh.positions, normals=mesh.normals, faces=mesh.faces,
-        albedo=mesh.albedo, object_id=mesh.object_id, double_sided=mesh.double_sided,
-        object_names=mesh.names, order=res.order, mode=res.mode, samples=res.samples,
-        bounces=res.bounces, seed=res.seed, scene_hash=sc.hash)
+    data = transferfile.TransferData.from_result(mesh, res, sc.hash)
     transferfile.save(path, data)
     rate = f", {res.rays / res.seconds / 1e6:.2f} M rays/s" if res.rays else ""
     log.info("%s transfer: %.2f s%s -> %s", mode, res.seconds, rate, path)

@@ -96,12 +96,7 @@ def run(args):
         raise
     bar.close()
     coeffs = res.coeffs.astype("float16") if args.float16 else res.coeffs
-    data = transferfile.TransferData(
-        coeffs=coeffs, positions=mesh.positions, normals=mesh.normals, faces=mesh.faces,
-        albedo=mesh.albedo, object_id=mesh.object_id, double_sided=mesh.double_sided,
-        object_names=mesh.names, order=res.order, mode=res.mode, samples=res.samples,
-        bounces=res.bounces, seed=res.seed, scene_hash=sc.hash, face_twin=mesh.face_twin,
-        n_traced_faces=mesh.n_traced_faces)
+    data = transferfile.TransferData.from_result(mesh, res, sc.hash, coeffs=coeffs)
     transferfile.save(out, data)
     rate = res.rays / res.seconds if res.seconds > 0 else 0.0
     if not quiet:
