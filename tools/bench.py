@@ -74,6 +74,31 @@ def timed(fn, repeat):
     return statistics.median(runs), first, runs
 
 
+def paired(base_fn, fn, repeat):
+    """Time ``base_fn`` and ``fn`` alternately, ``repeat`` pairs after one warm-up each.
+
+    On a shared machine load comes and goes over seconds; a ratio taken within each
+    back-to-back pair cancels most of it, so the figure is the median of the pair ratios
+    (base time / fn time: > 1 means fn is faster), not the ratio of two medians taken
+    minutes apart. Returns (base_median_s, fn_median_s, fn_first_s, fn_runs, ratio).
+    """
+    base_fn()
+    t0 = time.perf_counter()
+    fn()
+    first = time.perf_counter() - t0
+    base_runs, runs = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        base_fn()
+        t1 = time.perf_counter()
+        fn()
+        t2 = time.perf_counter()
+        base_runs.append(t1 - t0)
+        runs.append(t2 - t1)
+    ratio = statistics.median(b / r for b, r in zip(base_runs, runs, strict=True))
+    return statistics.median(base_runs), statistics.median(runs), first, runs, ratio
+
+
 class Report:
     """Collects one record per figure."""
 
@@ -87,6 +112,8 @@ class Report:
             rec["baseline"] = float(baseline)
             rec["baseline_name"] = baseline_name
             rec["ratio"] = float(value / baseline if higher_is_better else baseline / value)
+            if extra.get("pair_ratio") is not None:
+                rec["ratio"] = float(extra.pop("pair_ratio"))  # median of paired runs
         if median_s is not None:
             rec["median_s"] = median_s
             rec["runs"] = len(runs) if runs else None
@@ -259,20 +286,19 @@ def bench_precompute(rep, quick, repeat):
     n_rays = len(origins)
     emb = _embree_scene(bunny.positions, bunny.faces)
     name = f"{path.name}, V={V}, {samples} rays/vertex"
-    runs = max(1, repeat // 2)  # each run is seconds long
-    occ, _, _ = timed(lambda: _cast(emb, origins, dirs, "OCCLUDED", threads), runs)
-    hit, _, _ = timed(lambda: _cast(emb, origins, dirs, "INTERSECT", threads), runs)
-    rep.add("precompute", f"raw embreex OCCLUDED ({name})", n_rays / occ, "rays/s",
-            median_s=occ)
-    rep.add("precompute", f"raw embreex INTERSECT ({name})", n_rays / hit, "rays/s",
-            median_s=hit)
-    for mode, base, base_name in (("shadowed", n_rays / occ, "raw OCCLUDED"),
-                                  ("interreflected", n_rays / hit, "raw INTERSECT")):
-        med, first, rr = timed(lambda mode=mode: transfer.compute(
-            bunny, order=5, mode=mode, samples=samples, bounces=2, seed=0,
-            threads=threads), runs)
-        rep.add("precompute", f"{mode} order 5 ({name})", n_rays / med, "rays/s", base,
-                base_name, med, first, rr, vertices=V, rays=n_rays)
+    runs = max(3, repeat // 2)  # each run is seconds long
+    queries = {"shadowed": ("OCCLUDED", "raw OCCLUDED"),
+               "interreflected": ("INTERSECT", "raw INTERSECT")}
+    for mode, (query, base_name) in queries.items():
+        raw, med, first, rr, ratio = paired(
+            lambda q=query: _cast(emb, origins, dirs, q, threads),
+            lambda mode=mode: transfer.compute(bunny, order=5, mode=mode, samples=samples,
+                                               bounces=2, seed=0, threads=threads), runs)
+        rep.add("precompute", f"raw embreex {query} ({name})", n_rays / raw, "rays/s",
+                median_s=raw)
+        rep.add("precompute", f"{mode} order 5 ({name})", n_rays / med, "rays/s",
+                n_rays / raw, base_name + " (paired runs)", med, first, rr, vertices=V,
+                rays=n_rays, pair_ratio=ratio)
 
 
 class _StreamRead:
