@@ -1,0 +1,35 @@
+"""Guards on the repository itself: it stays small enough to clone fast in CI."""
+
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Any tracked file: 1 MiB. Shipped meshes are decimated, maps are 256x128.
+MAX_FILE = 1 << 20
+#: Image-regression goldens are small by design (128x96): 256 KiB each.
+MAX_GOLDEN = 256 << 10
+
+
+def tracked_files():
+    try:
+        out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
+                             check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    return [ROOT / p for p in out.decode().split("\0") if p]
+
+
+def test_no_large_files():
+    big = [(p.relative_to(ROOT), p.stat().st_size) for p in tracked_files()
+           if p.is_file() and p.stat().st_size > MAX_FILE]
+    assert not big, f"tracked files over {MAX_FILE} bytes: {big}"
+
+
+def test_goldens_are_small():
+    goldens = [p for p in (ROOT / "tests" / "goldens").iterdir() if p.is_file()]
+    assert goldens
+    big = [(p.name, p.stat().st_size) for p in goldens if p.stat().st_size > MAX_GOLDEN]
+    assert not big, f"goldens over {MAX_GOLDEN} bytes: {big}"
