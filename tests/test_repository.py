@@ -33,3 +33,16 @@ def test_goldens_are_small():
     assert goldens
     big = [(p.name, p.stat().st_size) for p in goldens if p.stat().st_size > MAX_GOLDEN]
     assert not big, f"goldens over {MAX_GOLDEN} bytes: {big}"
+
+
+def test_ruff_is_clean():
+    """The strict lint settings of pyproject.toml (print only in the CLI and tools)."""
+    import shutil
+    import sys
+
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
+    if ruff is None:
+        pytest.skip("ruff is not installed")
+    res = subprocess.run([ruff, "check", "--no-cache", "prt", "tests", "tools"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
