@@ -35,7 +35,8 @@ _TOP = ("camera", "lighting", "transfer", "object", "ground")
 _CAMERA = ("origin", "target", "up", "vfov", "width", "height")
 _LIGHTING = ("envmap", "layout", "rotate")
 _TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed")
-_OBJECT = ("name", "mesh", "albedo", "double_sided", "translate", "rotate", "scale", "matrix")
+_OBJECT = ("name", "mesh", "albedo", "double_sided", "crease_angle", "translate", "rotate",
+           "scale", "matrix")
 _GROUND = ("center", "size", "resolution", "albedo", "double_sided")
 LAYOUTS = ("latlong", "angular")
 
@@ -67,13 +68,15 @@ class TransferSettings:
 @dataclass(frozen=True)
 class SceneObject:
     """One ``[[object]]``: mesh path (absolute), object-to-world matrix (4, 4), linear
-    RGB albedo (3,) in [0, 1], double-sided flag."""
+    RGB albedo (3,) in [0, 1], double-sided flag, crease angle in degrees (edges
+    sharper than it stay hard: :func:`prt.mesh.crease_normals`)."""
 
     name: str
     mesh: Path
     matrix: np.ndarray
     albedo: np.ndarray
     double_sided: bool
+    crease_angle: float = meshmod.CREASE_ANGLE
 
 
 @dataclass(frozen=True)
@@ -194,16 +197,19 @@ class Scene:
             w = rotation.apply_points(obj.matrix, v)
             if np.linalg.det(obj.matrix[:3, :3]) < 0:
                 f = f[:, ::-1]  # a mirror turns the winding around; keep normals outside
-            parts.append((w, f, obj.albedo, obj.double_sided))
+            # normals in world space, after the transform (non-uniform scale changes
+            # them and the dihedral angles); hard edges split their vertices
+            w, f, n, _ = meshmod.crease_normals(w, f, obj.crease_angle)
+            parts.append((w, f, n, obj.albedo, obj.double_sided))
         if self.ground is not None:
             g = self.ground
             v, f = meshmod.ground_plane(g.center, g.size, g.resolution)
-            parts.append((v, f, g.albedo, g.double_sided))
+            parts.append((v, f, meshmod.vertex_normals(v, f), g.albedo, g.double_sided))
         P, N, F, A, I, D = [], [], [], [], [], []
         offset = 0
-        for k, (v, f, alb, two) in enumerate(parts):
+        for k, (v, f, n, alb, two) in enumerate(parts):
             P.append(v)
-            N.append(meshmod.vertex_normals(v, f))
+            N.append(n)
             F.append(f + offset)
             A.append(np.broadcast_to(alb, v.shape))
             I.append(np.full(v.shape[0], k, dtype=np.int32))
@@ -400,9 +406,15 @@ def _object(ctx, k, data, base):
                         f"{path.suffix!r} (use .obj or .ply)")
     if not path.is_file():
         raise ctx.error(table, "mesh", f"mesh file {str(path)!r} not found")
+    crease = data.get("crease_angle", meshmod.CREASE_ANGLE)
+    if (isinstance(crease, bool) or not isinstance(crease, int | float)
+            or not 0.0 <= crease <= 180.0):
+        raise ctx.error(table, "crease_angle",
+                        f"crease_angle must be a number of degrees in [0, 180], got {crease!r}")
     return SceneObject(name=name, mesh=path, matrix=_matrix(ctx, table, data),
                        albedo=_albedo(ctx, table, data, (0.8, 0.8, 0.8)),
-                       double_sided=_bool(ctx, table, data, "double_sided", False))
+                       double_sided=_bool(ctx, table, data, "double_sided", False),
+                       crease_angle=float(crease))
 
 
 def _ground(ctx, data):

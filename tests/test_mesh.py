@@ -175,3 +175,56 @@ def test_check_mesh_rejects_bad_indices():
         mesh.check_mesh(np.zeros((3, 3)), np.array([[0, 1, 3]]))
     with pytest.raises(PrtError, match="shape"):
         mesh.check_mesh(np.zeros((3, 2)), np.array([[0, 1, 2]]))
+
+
+def test_crease_normals_keep_hard_edges_hard():
+    import trimesh
+
+    v, f, _ = mesh.clean(trimesh.creation.box().vertices, trimesh.creation.box().faces)
+    V, F, N, S = mesh.crease_normals(v, f, 60.0)
+    assert V.shape == (24, 3) and F.shape == f.shape
+    np.testing.assert_array_equal(V, v[S])
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    np.testing.assert_allclose(N[F], np.repeat(fn[:, None], 3, axis=1), atol=1e-15)
+    # 180 degrees smooths everything: the plain angle-weighted normals, no split
+    V2, F2, N2, S2 = mesh.crease_normals(v, f, 180.0)
+    assert V2.shape == v.shape
+    np.testing.assert_allclose(N2, mesh.vertex_normals(v, f))
+    # a smooth surface is not split: an icosphere's neighbours differ by ~10 degrees
+    s = trimesh.creation.icosphere(3)
+    V3, F3, N3, _ = mesh.crease_normals(s.vertices, s.faces, 60.0)
+    assert V3.shape == s.vertices.shape
+    np.testing.assert_allclose(N3, mesh.vertex_normals(s.vertices, s.faces), atol=1e-15)
+
+
+def test_crease_normals_split_along_sharp_edges_only():
+    # a tent: two squares meeting at 90 degrees along the ridge x = 0
+    v = np.array([[0, 1, 0], [0, 1, 1], [1, 0, 0], [1, 0, 1], [-1, 0, 0], [-1, 0, 1.0]])
+    f = np.array([[0, 1, 3], [0, 3, 2], [0, 4, 5], [0, 5, 1]])
+    V, F, N, S = mesh.crease_normals(v, f, 60.0)
+    assert V.shape == (8, 3)  # both ridge vertices split in two
+    assert sorted(S.tolist()) == [0, 0, 1, 1, 2, 3, 4, 5]
+    r = np.sqrt(0.5)
+    for face, n in ((0, [r, r, 0]), (2, [-r, r, 0])):
+        np.testing.assert_allclose(N[F[face]], [n] * 3, atol=1e-15)
+    # an open fan of three triangles around the apex 0: flat, nothing is split
+    u = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [-0.5, 1, 0], [-1, 0, 0.0]])
+    h = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4]])
+    V, F, N, S = mesh.crease_normals(u, h, 60.0)
+    assert V.shape == u.shape
+    np.testing.assert_allclose(N, np.tile([0, 0, 1.0], (5, 1)), atol=1e-15)
+    bent = u.copy()
+    bent[1] = [1, 0, -3.0]  # fold the first triangle down: edge 0-2 becomes sharp
+    V, F, N, S = mesh.crease_normals(bent, h, 60.0)
+    # the fan is open (no edge between triangles 0 and 2), so cutting at 0-2 separates
+    # the apex into two groups: {t0} and {t1, t2}
+    assert V.shape[0] == u.shape[0] + 2  # apex and vertex 2 each split once
+
+
+def test_crease_angle_is_validated():
+    import trimesh
+
+    b = trimesh.creation.box()
+    with pytest.raises(PrtError, match="crease_angle"):
+        mesh.crease_normals(b.vertices, b.faces, -1.0)

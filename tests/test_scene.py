@@ -126,7 +126,17 @@ def test_defaults_and_optional_tables(folder):
     assert sc.objects[0].name == "box"
     np.testing.assert_array_equal(sc.objects[0].matrix, np.eye(4))
     m = sc.build()
-    assert m.positions.shape == (8, 3) and m.faces.shape == (12, 3)
+    # the cube's 90-degree edges are sharper than the default crease angle: each corner
+    # becomes three vertices, one per face, with the faces' own normals
+    assert m.positions.shape == (24, 3) and m.faces.shape == (12, 3)
+    assert np.allclose(np.abs(m.normals).max(axis=1), 1.0)
+    smooth = scene.load(write(folder, '[[object]]\nmesh = "box.obj"\ncrease_angle = 180\n',
+                              "smooth.toml")).build()
+    assert smooth.positions.shape == (8, 3)
+    np.testing.assert_allclose(np.abs(smooth.normals), 1 / np.sqrt(3), atol=1e-12)
+    with pytest.raises(PrtError, match="crease_angle"):
+        scene.load(write(folder, '[[object]]\nmesh = "box.obj"\ncrease_angle = 200\n',
+                         "bad.toml"))
     tol = scene.load(write(folder, '[transfer]\ntolerance = 1e-3\n[ground]\nsize = [1, 1]\n',
                            "t.toml"))
     assert tol.transfer.tolerance == 1e-3 and tol.objects == ()
