@@ -62,3 +62,12 @@ MIN_CHUNK_RAYS = 1 << 15
 #: Number of differently shifted base lattices per sample count (see prt.sampling): each
 #: vertex uses one of them, rotated about its normal by its own angle.
 N_BASE_SETS = 16
+
+#: Interreflection stops when a bounce adds at most this fraction of the largest
+#: accumulated coefficient (per channel): the default of a scene's ``[transfer]`` table
+#: when it gives neither ``bounces`` nor ``tolerance``. A fixed 2 bounces leaves 4-7% of
+#: the light of the shipped scenes out on average (over 40% in their crevices, where
+#: most light is bounced); at 1e-4 the neglected tail of the geometric series is below
+#: 1e-3 of the total for albedos up to 0.9, and the extra bounces are sparse products
+#: costing a fraction of the ray casting.
+DEFAULT_TOLERANCE = 1e-4

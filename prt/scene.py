@@ -25,7 +25,7 @@ import numpy as np
 from prt import mesh as meshmod
 from prt import rotation
 from prt.camera import Camera
-from prt.constants import SINGULAR_DET
+from prt.constants import DEFAULT_TOLERANCE, SINGULAR_DET
 from prt.errors import PrtError
 from prt.transfer import MODES, check_settings
 
@@ -54,14 +54,16 @@ class Lighting:
 
 @dataclass(frozen=True)
 class TransferSettings:
-    """The ``[transfer]`` table (defaults: order 5, shadowed, 256 samples, 2 bounces,
-    seed 0). ``tolerance`` replaces the fixed bounce count when set."""
+    """The ``[transfer]`` table (defaults: order 5, shadowed, 256 samples, seed 0, and
+    interreflection iterated to convergence: ``tolerance`` =
+    :data:`prt.constants.DEFAULT_TOLERANCE`). ``bounces`` in the table asks for a fixed
+    count instead (``tolerance`` is then None and ``bounces`` is used)."""
 
     order: int = 5
     mode: str = "shadowed"
     samples: int = 256
     bounces: int = 2
-    tolerance: float | None = None
+    tolerance: float | None = DEFAULT_TOLERANCE
     seed: int = 0
 
 
@@ -332,6 +334,8 @@ def _transfer(ctx, data):
     if "bounces" in data and "tolerance" in data:
         raise ctx.error("transfer", "tolerance", "give bounces or tolerance, not both")
     vals = {k: data.get(k, getattr(d, k)) for k in _TRANSFER}
+    if "bounces" in data:
+        vals["tolerance"] = None  # a fixed count was asked for
     for key in ("order", "samples", "bounces", "seed"):
         if isinstance(vals[key], bool) or not isinstance(vals[key], int):
             raise ctx.error("transfer", key, f"{key} must be an integer, got {vals[key]!r}")
