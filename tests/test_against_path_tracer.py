@@ -61,12 +61,17 @@ def light_coeffs(order):
     return sh.evaluate(d, order).T @ (w[:, None] * sky(d))
 
 
-@pytest.mark.parametrize("mode, bounces", [("shadowed", 0), ("interreflected", 2)])
-def test_prt_matches_path_tracer(scene, mode, bounces):
+@pytest.mark.parametrize("mode, bounces, tolerance", [
+    ("shadowed", 0, None), ("interreflected", 2, None),
+    # converged interreflection (the scene default) against a 12-bounce random walk:
+    # with albedo <= 0.9 in this open scene the walk's missing tail is far below the noise
+    ("interreflected", 12, 1e-4)])
+def test_prt_matches_path_tracer(scene, mode, bounces, tolerance):
     mesh, face_albedo, probe = scene
     order, samples = 3, 1024
     res = transfer.compute(mesh, order=order, mode=mode, samples=samples, bounces=bounces,
-                           seed=7)
+                           tolerance=tolerance, seed=7)
+    assert tolerance is None or res.bounces >= 3
     L = light_coeffs(order)
     prt_rad = shade(np.ascontiguousarray(res.coeffs), L, mesh.albedo)[probe]
     tracer = ReferenceTracer(mesh.positions, mesh.faces, face_albedo)
