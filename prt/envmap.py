@@ -175,7 +175,7 @@ def from_array(pixels, layout, clamp=False, path=None, _copy=True) -> EnvMap:
     return EnvMap(pixels=p, layout=layout, path=path, repaired=n_bad if clamp else 0)
 
 
-def _read_pixels(p):
+def _read_pixels(p, part=0):
     """(pixels (H, W, K), channel names, EXR envmap attribute or None) of a file."""
     from prt import exr, hdr
 
@@ -189,7 +189,7 @@ def _read_pixels(p):
     except OSError as exc:
         raise PrtError(f"cannot read envmap '{p}': {exc.strerror}") from None
     if head == exr.MAGIC:
-        img = exr.read(p)
+        img = exr.read(p, part=part)
         return img.pixels, img.channels, img.header.get("envmap")
     if head[:2] == b"#?":
         pixels, _ = hdr.read(p)
@@ -198,7 +198,7 @@ def _read_pixels(p):
                    "bytes; a PNG/JPEG is not linear HDR data)")
 
 
-def load(path, layout=None, clamp=False) -> EnvMap:
+def load(path, layout=None, clamp=False, part=0) -> EnvMap:
     """Load an environment map from an OpenEXR or Radiance HDR file.
 
     Parameters
@@ -209,6 +209,8 @@ def load(path, layout=None, clamp=False) -> EnvMap:
         1:1 angular. The choice is logged.
     clamp : bool
         Repair NaN/Inf/negative pixels instead of rejecting them (see :func:`from_array`).
+    part : int
+        Part of a multi-part OpenEXR file (default: the first).
 
     Returns
     -------
@@ -216,7 +218,9 @@ def load(path, layout=None, clamp=False) -> EnvMap:
         pixels (H, W, 3) float32 linear RGB (a Y-only file becomes grey; alpha is dropped).
     """
     p = Path(path)
-    pixels, names, env_attr = _read_pixels(p)
+    if part != 0 and p.suffix.lower() == ".hdr":
+        raise PrtError(f"envmap '{p}': a Radiance HDR file has no parts (part={part})")
+    pixels, names, env_attr = _read_pixels(p, part)
     H, W = pixels.shape[:2]
     if H == 0 or W == 0:
         raise PrtError(f"envmap '{p}' is empty ({W}x{H} pixels)")

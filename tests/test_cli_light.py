@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prt import envmap, exr, lightfile, maplayout, sh
+from prt import envmap, exr, image, lightfile, maplayout, sh
 from prt.cli import main
 
 DATA = Path(__file__).parent / "data"
@@ -76,7 +76,7 @@ def test_preview_and_reconstruction_outputs(tmp_path, capsys):
         a = np.asarray(im)
     # the PNG is exactly the composed array (PNG is lossless), whose halves are the
     # lat-long map and its reconstruction at the preview's pixel centres
-    from prt.cli.light import _tonemap, preview_array, preview_images
+    from prt.cli.light import preview_array, preview_images
 
     env, c = envmap.load(GRACE), lightfile.load(tmp_path / "g.json").coeffs
     assert np.array_equal(a, preview_array(env, c, None, 64))
@@ -85,7 +85,11 @@ def test_preview_and_reconstruction_outputs(tmp_path, capsys):
     # a 256-wide map at 64 preview columns: each preview centre falls between map centres
     np.testing.assert_allclose(orig, envmap.lookup(env, maplayout.latlong_directions(32, 64)))
     assert a[:, 64:66].max() == a[:, 64:66].min() == 64  # the grey separator
-    assert a[:, :64].tolist() != a[:, 66:].tolist() and _tonemap(orig, 1.0).shape == (32, 64, 3)
+    assert a[:, :64].tolist() != a[:, 66:].tolist()
+    # each half is prt.image's display encoding (Reinhard) at the shared auto exposure
+    lum = float(np.mean(orig @ np.array([0.2126, 0.7152, 0.0722])))
+    assert np.array_equal(a[:, :64], image.to_display(orig.astype(np.float32),
+                                                      math.log2(0.5 / lum), "reinhard"))
     rec = exr.read(tmp_path / "r.exr")
     assert rec.header["envmap"] == "ENVMAP_LATLONG" and rec.pixels.shape == (128, 256, 3)
     c = lightfile.load(tmp_path / "g.json").coeffs
@@ -107,16 +111,6 @@ def test_preview_follows_the_rotation():
     for img in preview_images(env, c, q, 64):
         i, j = np.unravel_index(np.argmax(img[..., 0]), img.shape[:2])
         assert abs((j + 0.5) / 64 - 0.25) < 2 / 64 and abs((i + 0.5) / 32 - 0.5) < 2 / 32
-
-
-def test_preview_helpers():
-    from prt.cli.light import _srgb_encode, _tonemap
-
-    # sRGB: linear 0.0031308 is the knee; 0.18 -> 0.4614; 1 -> 1
-    np.testing.assert_allclose(_srgb_encode(np.array([0.0, 0.0031308, 0.18, 1.0])),
-                               [0.0, 0.04045, 0.46135612, 1.0], atol=1e-6)
-    # Reinhard: x = 1 -> 0.5 linear -> sRGB 0.7354 -> 188
-    assert _tonemap(np.array([1.0, -3.0]), 1.0).tolist() == [188, 0]
 
 
 def one_line_error(code, err):
@@ -174,3 +168,24 @@ def test_real_process_prints_no_traceback(tmp_path):
                         str(tmp_path / "o.json")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and r.stderr.startswith("prt: error: ")
+
+
+def test_part_of_a_multipart_file(tmp_path, capsys):
+    import OpenEXR
+
+    z = np.zeros((8, 16), np.float32)
+    first = OpenEXR.Part({"compression": OpenEXR.ZIP_COMPRESSION}, {"R": z, "G": z, "B": z},
+                         "first")
+    second = OpenEXR.Part({"compression": OpenEXR.ZIP_COMPRESSION},
+                          {"Y": np.full((8, 16), 3.0, np.float32)}, "second")
+    path = tmp_path / "m.exr"
+    OpenEXR.File([first, second]).write(str(path))
+    assert main(["light", str(path), "--order", "2", "-o", str(tmp_path / "a.json"), "-q"]) == 0
+    assert main(["light", str(path), "--order", "2", "--part", "1",
+                 "-o", str(tmp_path / "b.json"), "-q"]) == 0
+    a = lightfile.load(tmp_path / "a.json").coeffs
+    b = lightfile.load(tmp_path / "b.json").coeffs
+    assert np.all(a == 0)
+    np.testing.assert_allclose(b[0], 3.0 * 2 * math.sqrt(math.pi), rtol=1e-12)  # grey 3
+    assert main(["light", str(path), "--part", "5", "-o", str(tmp_path / "c.json")]) == 1
+    assert "part" in capsys.readouterr().err

@@ -10,9 +10,8 @@ import math
 
 import numpy as np
 
-from prt import envmap, lightfile, sh
+from prt import envmap, image, lightfile, sh
 from prt import window as windows
-from prt.atomic import atomic_path
 from prt.cli import add_command
 from prt.errors import PrtError
 from prt.maplayout import LAYOUTS, latlong_directions
@@ -45,6 +44,8 @@ def register(subparsers):
     p.add_argument("--window", metavar="SPEC", default="none",
                    help="ringing window: none, hann[:W], lanczos[:W], heat:T or auto "
                         "(smallest heat window that keeps the lighting non-negative)")
+    p.add_argument("--part", type=int, default=0, metavar="K",
+                   help="part of a multi-part OpenEXR file")
     p.add_argument("--clamp", action="store_true",
                    help="set NaN/-Inf/negative pixels to 0 and +Inf to the largest finite "
                         "value instead of failing")
@@ -69,7 +70,7 @@ def run(args):
         q = parse(args.rotate)
     if args.preview_width < 8 or args.preview_width > 8192:
         raise PrtError(f"--preview-width must be in 8..8192, got {args.preview_width}")
-    env = envmap.load(args.map, layout=args.layout, clamp=args.clamp)
+    env = envmap.load(args.map, layout=args.layout, clamp=args.clamp, part=args.part)
     light = lightfile.from_envmap(env, order, rotation=q, window=(kind, param))
     coeffs = light.coeffs
     lightfile.save(args.output, coeffs, window=light.window, rotation=light.rotation,
@@ -106,20 +107,6 @@ def threejs_block(coeffs) -> str:
 
 
 # ----------------------------------------------------------------- preview image
-# A deliberately small display path (exposure -> Reinhard -> sRGB); prt.image owns the
-# general one.
-
-
-def _srgb_encode(x):
-    """sRGB transfer function of linear values in [0, 1]."""
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
-
-
-def _tonemap(linear, exposure):
-    """8-bit sRGB of exposure-scaled linear RGB with the Reinhard curve x / (1 + x)."""
-    x = np.maximum(linear * exposure, 0.0)
-    return np.round(_srgb_encode(x / (1.0 + x)) * 255.0).astype(np.uint8)
 
 
 def preview_images(env, coeffs, rotation, width):
@@ -131,18 +118,16 @@ def preview_images(env, coeffs, rotation, width):
 
 def preview_array(env, coeffs, rotation, width):
     """Side-by-side 8-bit image (width/2, 2 width + gap, 3): original | reconstruction,
-    one auto exposure for both (the map's mean luminance maps to 1/3 after Reinhard)."""
+    one auto exposure for both (the map's mean luminance maps to 1/2 before the
+    Reinhard curve), encoded by :func:`prt.image.to_display`."""
     original, recon = preview_images(env, coeffs, rotation, width)
     mean = float(np.mean(original @ np.array([0.2126, 0.7152, 0.0722])))
-    exposure = 0.5 / mean if mean > 0 else 1.0
+    stops = math.log2(0.5 / mean) if mean > 0 else 0.0
     gap = np.full((original.shape[0], max(2, width // 64), 3), 64, np.uint8)
-    return np.concatenate([_tonemap(original, exposure), gap, _tonemap(recon, exposure)], axis=1)
+    halves = [image.to_display(x.astype(np.float32), stops, "reinhard") for x in (original, recon)]
+    return np.concatenate([halves[0], gap, halves[1]], axis=1)
 
 
 def write_preview(path, env, coeffs, rotation, width):
     """Write :func:`preview_array` as a PNG, atomically."""
-    from PIL import Image
-
-    img = preview_array(env, coeffs, rotation, width)
-    with atomic_path(path) as tmp:
-        Image.fromarray(img, "RGB").save(tmp, format="PNG")
+    image.write_png(path, preview_array(env, coeffs, rotation, width))
