@@ -38,12 +38,12 @@ def register(subparsers):
                   "--frames 60 --keys euler:0,0,0 euler:0,90,0 euler:30,180,0 -o out/fade/"])
     add_view_options(p)
     p.add_argument("--envmap", nargs="+", metavar="MAP", default=None,
-                   help="one or more environment maps, cross-faded in order; None: the "
+                   help="one or more environment maps, cross-faded in order; default: the "
                         "scene's")
     p.add_argument("--frames", type=int, default=120, help="number of frames")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--spin", metavar="AXIS", default=None,
-                   help="spin the lighting about x, y, z or X,Y,Z; None: y unless --keys")
+                   help="spin the lighting about x, y, z or X,Y,Z; default: y unless --keys")
     g.add_argument("--keys", nargs="+", metavar="SPEC", default=None,
                    help="key orientations, slerped in order: euler:X,Y,Z, quat:W,X,Y,Z or "
                         "axis:X,Y,Z,DEG")

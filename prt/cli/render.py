@@ -26,12 +26,12 @@ def add_view_options(p):
     p.add_argument("--transfer", "-t", required=True, metavar="T.npz",
                    help="transfer file written by 'prt precompute'")
     p.add_argument("--layout", choices=_LAYOUTS, default=None,
-                   help="layout of --envmap; None: the scene's, else guessed")
+                   help="layout of --envmap; default: the scene's, else guessed")
     p.add_argument("--rotate", metavar="SPEC", default=None,
                    help="extra lighting rotation after the scene's: euler:X,Y,Z (degrees), "
                         "quat:W,X,Y,Z or axis:X,Y,Z,DEG")
     p.add_argument("--size", metavar="WxH", default=None,
-                   help="image size in pixels; None: the scene camera's")
+                   help="image size in pixels; default: the scene camera's")
     p.add_argument("--spp", type=int, default=4,
                    help="visibility samples per pixel (a square gives a stratified grid)")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
