@@ -43,7 +43,7 @@ def add_view_options(p):
     p.add_argument("--background", default=None, metavar="KIND",
                    help="envmap (the map itself), sh (its SH reconstruction), transparent "
                         "(PNG alpha = coverage), black, white, grey or R,G,B linear; "
-                        "None: envmap")
+                        "default: envmap")
 
 
 def parse_size(text):
