@@ -90,3 +90,44 @@ def test_prt_matches_path_tracer(scene, mode, bounces, tolerance):
     unshadowed = shade(transfer.unshadowed(mesh.normals, order).astype(np.float32), L,
                        mesh.albedo)[probe]
     assert np.max(np.abs(unshadowed - ref) / scale) > 0.2
+
+
+def test_rendered_image_matches_path_tracer(scene):
+    """Camera, visibility buffer, Gouraud interpolation and the SH background of a render
+    against the independent tracer, pixel by pixel (one centre ray per pixel both ways).
+
+    Background pixels see the band-limited sky exactly (its SH reconstruction is the sky
+    itself); surface pixels are compared at the tracer's exact hit points with exact
+    normals (the sphere's radial normal, the plane's +Y), so the difference is PRT's
+    Monte Carlo error plus the per-vertex (Gouraud) interpolation of the transfer.
+    """
+    from prt.camera import Camera
+    from prt.render import Background, Renderer
+
+    mesh, face_albedo, _ = scene
+    order = 3
+    res = transfer.compute(mesh, order=order, mode="interreflected", samples=1024,
+                           tolerance=1e-4, seed=11)
+    cam = Camera(origin=(1.6, 1.1, 2.2), target=(0.0, 0.35, 0.0), vfov=38, width=40, height=30)
+    r = Renderer(cam, mesh.positions, mesh.faces, np.ascontiguousarray(res.coeffs),
+                 mesh.albedo, spp=1)
+    img = r.frame(light_coeffs(order), background=Background("sh"))
+    o, d = cam.rays(1)
+    tracer = ReferenceTracer(mesh.positions, mesh.faces, face_albedo)
+    hit = tracer.scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
+    prim, t = hit["primID"], hit["tfar"].astype(np.float64)
+    flat = img.reshape(-1, 3)
+    miss = prim < 0
+    assert 100 < miss.sum() < len(prim) - 300  # both sky and geometry are in view
+    np.testing.assert_allclose(flat[miss], sky(d[miss]), rtol=2e-6, atol=2e-6)
+    p = o[~miss] + t[~miss, None] * d[~miss]
+    on_sphere = prim[~miss] < 1280  # icosphere(3) faces come first
+    n = np.where(on_sphere[:, None], (p - [0.0, 0.5, 0.0]) / 0.5, [0.0, 1.0, 0.0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    ref = tracer.radiance(p, n, face_albedo[prim[~miss]], sky, 4000, 12, seed=5)
+    rel = np.abs(flat[~miss] - ref).max(axis=1) / ref.max(axis=1)
+    # Tracer noise at 4000 cosine samples is under 1% (1 sigma) per pixel for this
+    # smooth sky; Gouraud interpolation across the contact shadow adds a few percent on a
+    # handful of pixels there (measured: median 0.4%, 95th percentile 1.3%).
+    assert np.median(rel) < 0.01, np.median(rel)
+    assert np.percentile(rel, 95) < 0.03, np.percentile(rel, 95)
