@@ -6,7 +6,8 @@ interactive rates:
 
 1. lighting (C, 3) radiance coefficients, optionally rotated by R with
    ``prt.sh.rotation_matrix`` (the rotated lighting is L'(w) = L(R^-1 w));
-2. per-vertex outgoing radiance with ``prt.shade.shade`` (albedo / pi times T . L');
+2. per-vertex outgoing radiance with ``prt.shade.shade`` (albedo / pi times T . L') on
+   the transfer packed once by ``prt.shade.prepare`` at construction;
 3. interpolation, box filter and coverage compositing with ``prt.vbuffer``;
 4. the background where samples miss: the environment map seen through the camera
    (``prt.envmap.lookup`` at R^-1 d for view direction d), its band-limited SH
@@ -26,7 +27,7 @@ from numba import prange
 from prt import sh
 from prt._jit import pjit
 from prt.errors import PrtError
-from prt.shade import shade
+from prt.shade import prepare, shade
 from prt.vbuffer import DEFAULT_SPP, VisibilityBuffer
 
 __all__ = ["Renderer", "Background", "fit_order"]
@@ -162,6 +163,7 @@ class Renderer:
     Attributes
     ----------
     vbuffer : prt.vbuffer.VisibilityBuffer, traced once here
+    transfer : prt.shade.PackedTransfer, the transfer packed once here for every frame
     order : int, SH order of the transfer
     timings : dict, milliseconds of the last :meth:`frame`: ``shade``, ``interpolate``
         (resolve and composite) and ``background``
@@ -174,12 +176,13 @@ class Renderer:
         coeffs = np.asarray(coeffs)
         if coeffs.dtype not in (np.float32, np.float16):
             coeffs = coeffs.astype(np.float32)
-        # One copy now so every frame streams a contiguous array (prt.shade's contract).
-        self.coeffs = np.ascontiguousarray(coeffs)
-        if self.coeffs.ndim not in (2, 3):
+        if coeffs.ndim not in (2, 3):
             raise PrtError(f"transfer coefficients must be (V, C) or (V, C, 3), got "
-                           f"{self.coeffs.shape}")
-        V = self.coeffs.shape[0]
+                           f"{coeffs.shape}")
+        # Packed once here (the one copy) so every frame streams prt.shade's tiled layout:
+        # same results as the plain array, bit for bit, at memory speed.
+        self.transfer = prepare(coeffs)
+        V = self.transfer.n_vertices
         positions = np.asarray(positions, dtype=np.float64)
         if positions.shape != (V, 3):
             raise PrtError(f"positions must be ({V}, 3) to match the transfer, got "
@@ -187,7 +190,7 @@ class Renderer:
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.albedo = np.ascontiguousarray(np.broadcast_to(
             np.asarray(albedo, dtype=np.float32), (V, 3)))
-        self.order = sh.order_of(self.coeffs.shape[1])
+        self.order = sh.order_of(self.transfer.n_coeffs)
         self.camera = camera
         F = self.faces.shape[0]
         n_traced = F if n_traced_faces is None else int(n_traced_faces)
@@ -226,7 +229,7 @@ class Renderer:
 
     def vertex_radiance(self, light):
         """Per-vertex outgoing radiance (V, 3) float32 for lighting (C', 3) (any order)."""
-        return shade(self.coeffs, fit_order(light, self.coeffs.shape[1]), self.albedo,
+        return shade(self.transfer, fit_order(light, self.transfer.n_coeffs), self.albedo,
                      out=self._radiance)
 
     def _sh_basis(self, order):

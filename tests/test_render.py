@@ -219,6 +219,26 @@ def test_background_parse_errors(text, match):
         Background.parse(text)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float16])
+@pytest.mark.parametrize("per_channel", [False, True])
+def test_renderer_shades_its_packed_transfer_like_the_plain_array(rng, dtype, per_channel):
+    """The transfer is packed once at construction (prt.shade.prepare) and every frame's
+    vertex radiance equals prt.shade.shade on the plain array bit for bit."""
+    from prt.shade import PackedTransfer, shade
+
+    v, f, _ = _sphere(2)
+    T = _unshadowed(v)
+    if per_channel:
+        T = np.stack([T, 0.5 * T, 0.25 * T], axis=2)
+    T = T.astype(dtype)
+    r = Renderer(CAM, v, f, T, ALBEDO, spp=1)
+    assert isinstance(r.transfer, PackedTransfer) and r.transfer.shape == T.shape
+    assert r.transfer.dtype == dtype
+    L = rng.standard_normal((9, 3))
+    want = shade(T, L, ALBEDO)
+    np.testing.assert_array_equal(r.vertex_radiance(L).view(np.uint32), want.view(np.uint32))
+
+
 def test_renderer_rejects_mismatched_inputs():
     v, f, _ = _sphere(1)
     with pytest.raises(PrtError, match="positions"):

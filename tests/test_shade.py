@@ -18,26 +18,29 @@ def _reference(T, L, albedo):
         s = T @ L
     else:
         s = np.einsum("vic,ic->vc", T, L)
-    return albedo / math.pi * s
+    return np.asarray(albedo, np.float64) / math.pi * s  # all float64 (float32 / pi rounds)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float16])
 @pytest.mark.parametrize("per_channel", [False, True])
 @pytest.mark.parametrize("V", [1, 63, 64, 65, 1000])  # around the 64-vertex tile size
-def test_matches_float64_reference(rng, dtype, per_channel, V):
+@pytest.mark.parametrize("packed", [False, True])
+def test_matches_float64_reference(rng, dtype, per_channel, V, packed):
     C = 16
     shape = (V, C, 3) if per_channel else (V, C)
     T = rng.standard_normal(shape).astype(dtype)
     L = rng.standard_normal((C, 3))
     A = rng.random((V, 3)).astype(np.float32)
-    got = shade(T, L, A)
+    got = shade(S.prepare(T) if packed else T, L, A)
     ref = _reference(T, L, A)
-    # The kernel decodes T exactly and sums in float64; the only rounding beyond the
-    # oracle's is the final float32 store (relative 2^-24) and float64 sum-order
-    # differences (~C eps), so 1e-6 relative to the sum of |terms| is generous.
-    scale = _reference(np.abs(T.astype(np.float64)), np.abs(L), A) + 1e-30
+    # The kernel decodes T exactly and sums in float64; beyond that, the final float32
+    # store rounds by at most 2^-24 relative, and each float64 sum (the kernel's and the
+    # oracle's, in whatever order BLAS takes) errs by at most (C + 3) eps_64 times the sum
+    # of |terms| (C adds plus the albedo/pi products), eps_64 = 2^-53.
+    scale = _reference(np.abs(T.astype(np.float64)), np.abs(L), A)
+    tol = (2.0 ** -24 + 2 * (C + 3) * 2.0 ** -53) * scale
     assert got.dtype == np.float32 and got.shape == (V, 3)
-    assert np.all(np.abs(got - ref) <= 1e-6 * scale)
+    assert np.all(np.abs(got - ref) <= tol)
 
 
 def _kernel_inputs(rng, V=70, C=9):
@@ -59,9 +62,9 @@ def test_scalar_f16_kernel_matches_py_func(rng):
     T, _, L, A = _kernel_inputs(rng)
     H = T.astype(np.float16).view(np.uint16)
     a, b = np.empty((len(T), 3), np.float32), np.empty((len(T), 3), np.float32)
-    assert S._shade_scalar_f16(H, L, A, S._HALF_TABLE, 3, a) == 0
-    assert S._shade_scalar_f16.py_func(H, L, A, S._HALF_TABLE, 3, b) == 0
-    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    assert S._shade_scalar_f16(H, L, A, 3, a) == 0
+    assert S._shade_scalar_f16.py_func(H, L, A, 3, b) == 0
+    np.testing.assert_array_equal(a, b)
 
 
 def test_channel_kernels_match_py_func(rng):
@@ -70,9 +73,10 @@ def test_channel_kernels_match_py_func(rng):
     T3[4, 1, 2] = np.inf
     assert S._shade_channel_f32(T3, L, A, a) == S._shade_channel_f32.py_func(T3, L, A, b) == 1
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
-    H = T3.astype(np.float16).view(np.uint16)
-    assert S._shade_channel_f16(H, L, A, S._HALF_TABLE, a) == 1
-    assert S._shade_channel_f16.py_func(H, L, A, S._HALF_TABLE, b) == 1
+    H = T3.astype(np.float16).view(np.uint16).reshape(-1)
+    C = T3.shape[1]
+    assert S._shade_channel_f16(H, C, L, A, 2, a) == 1
+    assert S._shade_channel_f16.py_func(H, C, L, A, 2, b) == 1
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
 
@@ -91,12 +95,24 @@ def test_tile_dot_matches_py_func(rng):
     assert np.all(a[:5] == 0) and np.all(a[12:] == 0)  # writes only its n vertices
 
 
-def test_half_table_is_exact():
+def test_half_decode_is_exact_for_every_bit_pattern():
+    """All 65536 float16 patterns decode to numpy's float32 bits: normals, subnormals,
+    both zeros, both infinities and every NaN payload."""
     bits = np.arange(1 << 16, dtype=np.uint16)
-    h = bits.view(np.float16)
-    finite = np.isfinite(h)
-    np.testing.assert_array_equal(S._HALF_TABLE[finite], h[finite].astype(np.float32))
-    assert not np.any(np.isfinite(S._HALF_TABLE[~finite]))
+    want = bits.view(np.float16).astype(np.float32).view(np.uint32)
+    got = np.empty(1 << 16, np.float32)
+    S._decode_half(bits, got)
+    np.testing.assert_array_equal(got.view(np.uint32), want)
+    py = np.empty(1 << 16, np.float32)
+    S._decode_half.py_func(bits, py)  # calls the compiled scalar decode from Python
+    # ... whose float32 result is boxed as a Python float, which quiets signalling NaNs
+    # (bit 22): only the compiled path keeps every payload, so compare NaNs as NaNs here.
+    nan = np.isnan(bits.view(np.float16))
+    np.testing.assert_array_equal(py.view(np.uint32)[~nan], want[~nan])
+    assert np.all(np.isnan(py[nan]))
+    assert S._half_to_f32(np.uint16(0x8000)) == 0.0 and math.copysign(
+        1.0, S._half_to_f32(np.uint16(0x8000))) == -1.0
+    assert S._half_to_f32(np.uint16(0x0001)) == 2.0 ** -24  # smallest subnormal
 
 
 def test_white_furnace_unshadowed(rng):
@@ -196,3 +212,134 @@ def test_float32_overflow_is_reported():
     T = np.ones((3, 1), np.float32)
     with pytest.raises(PrtError, match="exceeds float32"):
         shade(T, np.full((1, 3), 1e300), np.ones(3))
+
+
+# ------------------------------------------------------------------------ packed layout
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float16])
+@pytest.mark.parametrize("per_channel", [False, True])
+@pytest.mark.parametrize("V", [1, S.BLOCK - 1, S.BLOCK, S.BLOCK + 1, 1000])
+def test_packed_equals_plain_bit_for_bit(rng, dtype, per_channel, V):
+    """Both forms sum T_i L_i in float64 in increasing i per vertex and channel, without
+    reassociation, so the float32 results are identical, not merely close."""
+    C = 25
+    shape = (V, C, 3) if per_channel else (V, C)
+    T = (rng.standard_normal(shape) * 10.0 ** rng.integers(-6, 3, shape)).astype(dtype)
+    L = rng.standard_normal((C, 3))
+    A = rng.random((V, 3)).astype(np.float32)
+    P = S.prepare(T)
+    assert P.shape == shape and P.dtype == dtype and P.n_vertices == V and P.n_coeffs == C
+    assert P.channels == (3 if per_channel else 1)
+    nb = -(-V // S.BLOCK)
+    assert P.data.shape == ((nb, C, 3, S.BLOCK) if per_channel else (nb, C, S.BLOCK))
+    assert P.nbytes == S.transfer_bytes(P) == nb * S.BLOCK * T.itemsize * T[0].size
+    np.testing.assert_array_equal(P.unpack(), T)
+    plain, packed = shade(T, L, A), shade(P, L, A)
+    np.testing.assert_array_equal(packed.view(np.uint32), plain.view(np.uint32))
+
+
+def test_packed_layout_is_tiled_soa():
+    V, C = 70, 4
+    T = (np.arange(V)[:, None] * 10 + np.arange(C)).astype(np.float32)  # 10 v + i
+    P = S.prepare(T)
+    assert P.data[1, 3, 5] == 10 * (S.BLOCK + 5) + 3  # tile 1, coefficient 3, lane 5
+    assert np.all(P.data[1, :, V - S.BLOCK:] == 0)  # padding lanes are zero
+    T3 = np.stack([T, T + 0.25, T + 0.5], axis=2)
+    assert S.prepare(T3).data[1, 3, 2, 5] == 10 * (S.BLOCK + 5) + 3.5
+    assert not P.data.flags.writeable
+    assert S.prepare(P) is P
+
+
+def test_prepare_accepts_any_layout_once(rng):
+    T = rng.standard_normal((100, 18)).astype(np.float32)[:, ::2]  # non-contiguous view
+    L = rng.standard_normal((9, 3))
+    np.testing.assert_array_equal(shade(S.prepare(T), L, np.ones(3)),
+                                  shade(np.ascontiguousarray(T), L, np.ones(3)))
+    with pytest.raises(PrtError, match="dtype"):
+        S.prepare(np.zeros((4, 9)))
+    with pytest.raises(PrtError, match="light must have shape"):
+        shade(S.prepare(T), np.zeros((4, 3)), np.ones(3))
+
+
+def _packed_inputs(rng, per_channel, V=70, C=9):
+    T = rng.standard_normal((V, C, 3) if per_channel else (V, C)).astype(np.float32)
+    L = rng.standard_normal((C, 3))
+    A = rng.random((V, 3)).astype(np.float32)
+    return T, L, A
+
+
+@pytest.mark.parametrize("per_channel", [False, True])
+@pytest.mark.parametrize("dtype", [np.float32, np.float16])
+def test_packed_kernels_match_py_func(rng, per_channel, dtype):
+    T, L, A = _packed_inputs(rng, per_channel)
+    T[4, 1] = np.inf  # vertex 4: counted (Inf * L, plus Inf - Inf in sums), not raised
+    P = S.prepare(T.astype(dtype)).data
+    if dtype == np.float16:
+        P = P.view(np.uint16)
+    name = f"_shade_packed_{'channel' if per_channel else 'scalar'}_" \
+           f"{'f16' if dtype == np.float16 else 'f32'}"
+    kernel = getattr(S, name)
+    a, b = np.empty((len(T), 3), np.float32), np.empty((len(T), 3), np.float32)
+    assert kernel(P, len(T), L, A, 2, a) == kernel.py_func(P, len(T), L, A, 2, b) == 1
+    np.testing.assert_array_equal(a, b)  # same operations in the same order
+    assert not np.all(np.isfinite(a[4]))
+
+
+@pytest.mark.parametrize("per_channel", [False, True])
+@pytest.mark.parametrize("dtype", [np.float32, np.float16])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_packed_non_finite_is_caught_even_under_zero_light(per_channel, dtype, bad):
+    shape = (100, 9, 3) if per_channel else (100, 9)
+    T = np.ones(shape, dtype)
+    T[37, 4] = bad
+    with pytest.raises(PrtError, match="1 of 100 vertices"):
+        shade(S.prepare(T), np.zeros((9, 3)), np.ones(3))
+    A = np.ones((100, 3))
+    A[99, 1] = bad  # in the last, padded tile
+    with pytest.raises(PrtError, match="1 of 100 vertices"):
+        shade(S.prepare(np.ones(shape, dtype)), np.ones((9, 3)), A)
+
+
+def test_packed_white_furnace(rng):
+    """The furnace of test_white_furnace_unshadowed through the packed path: radiance 1."""
+    order = 3
+    n = rng.normal(size=(500, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    T = zonal.directional(zonal.clamped_cosine(order), n).astype(np.float32)
+    L = np.zeros((order * order, 3))
+    L[0] = math.sqrt(4 * math.pi)
+    np.testing.assert_allclose(shade(S.prepare(T), L, np.ones(3)), 1.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("per_channel", [False, True])
+def test_every_finite_half_through_the_parallel_kernels(per_channel):
+    """All 63488 finite float16 patterns (subnormals and signed zeros included) as transfer,
+    decoded in the worker threads of both forms, against numpy's decode in float64.
+
+    One coefficient with L_0 = pi and albedo 1 makes L_o = float32(t) exactly (t times
+    pi / pi in float64 rounds back to the float32 t), so the check is exact.
+    """
+    bits = np.arange(1 << 16, dtype=np.uint16)
+    h = bits.view(np.float16)
+    h = h[np.isfinite(h)]
+    T = np.repeat(h[:, None], 3, axis=1)[:, None, :] if per_channel else h[:, None]
+    L = np.full((1, 3), math.pi)
+    want = np.repeat(h.astype(np.float32)[:, None], 3, axis=1)
+    for X in (T, S.prepare(T)):
+        got = shade(X, L, np.ones(3))
+        np.testing.assert_array_equal(got, want)  # -0.0 sums to +0.0 (0.0 + -0.0): equal
+        nz = want != 0
+        assert np.all(np.signbit(got[nz]) == np.signbit(want[nz]))
+
+
+@pytest.mark.parametrize("per_channel", [False, True])
+def test_pack_kernels_match_py_func(rng, per_channel):
+    T = rng.standard_normal((70, 4, 3) if per_channel else (70, 4)).astype(np.float32)
+    kernel = S._pack_channel if per_channel else S._pack_scalar
+    shape = (2, 4, 3, S.BLOCK) if per_channel else (2, 4, S.BLOCK)
+    a, b = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
+    kernel(T, a)
+    kernel.py_func(T, b)
+    np.testing.assert_array_equal(a, b)
+    assert np.all(a[1, ..., 70 - S.BLOCK:] == 0)

@@ -14,8 +14,10 @@ Stages (issue 7):
   OCCLUDED and INTERSECT throughput on the same rays (the precompute's own per-vertex
   directions and ray origins), cast from the same number of threads, in the same run.
 * ``shade`` — ``prt.shade.shade`` at 100k and 1M vertices, order 5, scalar and per-channel
-  transfer, float32 and float16: ms per frame and bytes/s over the transfer array, beside a
-  parallel streaming read of the same bytes.
+  transfer, float32 and float16, on the plain array and on its packed form
+  (``prt.shade.prepare``, what a relit frame uses): ms per frame and bytes/s over the
+  transfer array, paired run by run with a parallel streaming read of the same bytes; and
+  the packing time (once per load).
 * ``relight`` — frames/s of a 512x512 frame of the bunny at order 5 (shade + interpolate at
   the visibility buffer), with and without PNG encoding; baseline: the shade alone.
 
@@ -317,7 +319,16 @@ class _StreamRead:
         return sum(int(x) for x in self.pool.map(np.sum, parts))
 
 
+def _words(a):
+    """The bytes of C-contiguous ``a`` as uint64 words (the tail of < 8 bytes dropped)."""
+    return a.reshape(-1).view(np.uint8)[: a.nbytes // 8 * 8].view(np.uint64)
+
+
 def bench_shade(rep, quick, repeat):
+    """``shade`` on the plain (V, C[, 3]) array and on its ``prepare``d (packed) form, the one
+    a relit frame uses; each paired run by run with a streaming read of the very bytes it
+    streams (the packed array includes its padding), ratio = median of the pair ratios.
+    Packing time (once per load, outside every frame) is reported beside."""
     import numba
 
     from prt import shade
@@ -332,15 +343,24 @@ def bench_shade(rep, quick, repeat):
             base32 = np.random.default_rng(2).random(shape, dtype=np.float32)
             for dtype in (np.float32, np.float16):
                 T = np.ascontiguousarray(base32.astype(dtype))
-                words = T.reshape(-1).view(np.uint8)[: T.nbytes // 8 * 8].view(np.uint64)
-                med, first, runs = timed(
-                    lambda T=T, a=albedo, o=out: shade.shade(T, light, a, o), repeat)
-                bmed, _, _ = timed(lambda w=words: stream(w), repeat)
                 kind = "scalar" if len(shape) == 2 else "per-channel"
-                case = f"{kind} {np.dtype(dtype).name} V={V // 1000}k"
-                rep.add("shade", case + " bytes/s", T.nbytes / med, "B/s", T.nbytes / bmed,
-                        "streaming read", med, first, runs, ms_per_frame=med * 1e3)
-                rep.add("shade", case + " ms/frame", med * 1e3, "ms")
+                name = f"{kind} {np.dtype(dtype).name} V={V // 1000}k"
+                pmed, _, pruns = timed(lambda T=T: shade.prepare(T), max(1, repeat // 3))
+                P = shade.prepare(T)
+                for form, X in (("plain", T), ("packed", P)):
+                    nbytes = shade.transfer_bytes(X)
+                    words = _words(X if form == "plain" else X.data)
+                    bmed, med, first, runs, ratio = paired(
+                        lambda w=words: stream(w),
+                        lambda X=X, a=albedo, o=out: shade.shade(X, light, a, o), repeat)
+                    case = f"{name} {form}"
+                    rep.add("shade", case + " bytes/s", nbytes / med, "B/s", nbytes / bmed,
+                            "streaming read (paired runs)", med, first, runs,
+                            ms_per_frame=med * 1e3, pair_ratio=ratio, bytes=nbytes)
+                    rep.add("shade", case + " ms/frame", med * 1e3, "ms")
+                rep.add("shade", f"{name} prepare (once per load)", pmed * 1e3, "ms",
+                        median_s=pmed, runs=pruns)
+                del P, T
         del base32
 
 
