@@ -172,6 +172,7 @@ twice("transfer interreflected",
       lambda: transfer.compute(m, 5, "interreflected", samples=16, bounces=1))
 T = np.ones((4, 25), np.float32)
 twice("shade", lambda: shade.shade(T, np.ones((25, 3)), np.ones(3)))
+twice("shade packed", lambda: shade.shade(shade.prepare(T), np.ones((25, 3)), np.ones(3)))
 cam = camera.Camera((0.3, 0.3, 3.0), (0.3, 0.3, 0.0), width=16, height=16)
 r = Renderer(cam, P, F, T, np.ones((4, 3)), spp=1)
 twice("render frame", lambda: r.frame(np.ones((25, 3))))
