@@ -17,16 +17,20 @@ Rows are processed in blocks, so memory is O(block x W) beyond the pixels themse
 **Angular maps** have no separable cells; each pixel is integrated with a q x q
 Gauss–Legendre rule in the (a, b) plane, Jacobian pi^2 sinc(pi r), sub-samples outside the
 unit disc dropped (the Jacobian vanishes at the rim, so the disc edge costs only a
-second-order error). q = 1 is the centre rule of CONVENTIONS.md.
+second-order error). q = 1 is the centre rule of CONVENTIONS.md. A numba kernel sums the
+rule per pixel (prange over rows, one accumulator per row chunk, summed at the end).
 """
 
 import math
 
+import numba
 import numpy as np
+from numba import prange
 
 from prt import sh
+from prt._jit import pjit
 from prt.errors import PrtError
-from prt.maplayout import angular_jacobian, latlong_directions
+from prt.maplayout import latlong_directions
 
 #: Memory target (bytes) of one block of float64 work arrays.
 BLOCK_BYTES = 32 * 2 ** 20
@@ -177,27 +181,62 @@ def project_angular(pixels, order, supersample=2):
     x, w = np.polynomial.legendre.leggauss(q)
     x, w = 0.5 * (x + 1.0), 0.5 * w  # nodes and weights on [0, 1]
     C = order * order
-    out = np.zeros((C, K))
-    rows = max(1, BLOCK_BYTES // (8 * W * q * q * (C + 4)))
+    # one accumulator (C, K) per chunk of rows; a few chunks per thread balance the load
+    # (rows near the disc's top and bottom hold few samples)
+    n_chunks = 4 * numba.get_num_threads()
+    acc = np.zeros((n_chunks, C, K))
+    rows = max(1, BLOCK_BYTES // (8 * W * K))  # only the float64 copy of a block is extra
     for r0 in range(0, H, rows):
-        r1 = min(H, r0 + rows)
-        bi = 1.0 - 2.0 * (np.arange(r0, r1)[:, None] + x[None, :]) / H  # (b, q)
-        aj = 2.0 * (np.arange(W)[:, None] + x[None, :]) / W - 1.0  # (W, q)
-        B = bi[:, :, None, None]
-        A = aj[None, None, :, :]
-        jac = angular_jacobian(A, B)  # (b, q, W, q)
-        wt = jac * (w[None, :, None, None] * w[None, None, None, :]) * (4.0 / (W * H))
-        keep = wt > 0.0
-        if not np.any(keep):
-            continue
-        r = math.pi * np.hypot(A, B)
-        phi = np.arctan2(B, A)
-        sr = np.sin(r)
-        d = np.stack(np.broadcast_arrays(sr * np.cos(phi), sr * np.sin(phi), np.cos(r)), -1)
-        vals = np.broadcast_to(p[r0:r1, None, :, None, :], (r1 - r0, q, W, q, K))
-        Y = sh.evaluate(d[keep], order)
-        out += Y.T @ (wt[keep][:, None] * vals[keep].astype(np.float64))
-    return out
+        blk = np.ascontiguousarray(p[r0:r0 + rows], dtype=np.float64)
+        _angular_kernel(blk, r0, H, order, x, w, acc)
+    return acc.sum(axis=0)
+
+
+@pjit
+def _angular_kernel(blk, r0, height, order, x, w, acc):
+    """Add the q x q Gauss–Legendre sums of rows r0 .. r0+b of an angular map into acc.
+
+    blk (b, W, K) float64 pixels; x, w (q,) nodes and weights on [0, 1]; acc
+    (n_chunks, C, K), chunk k taking rows k, k + n_chunks, ... of the block, so each
+    thread writes only its own accumulator.
+    """
+    b, width, n_k = blk.shape
+    q = x.shape[0]
+    n_c = order * order
+    n_chunks = acc.shape[0]
+    scale = 4.0 / (width * height)
+    pi2 = math.pi * math.pi
+    for k in prange(n_chunks):
+        y = np.empty(n_c)
+        g = np.empty(n_c)
+        for i in range(k, b, n_chunks):
+            for j in range(width):
+                g[:] = 0.0
+                hit = False
+                for s in range(q):
+                    bb = 1.0 - 2.0 * (r0 + i + x[s]) / height
+                    for t in range(q):
+                        aa = 2.0 * (j + x[t]) / width - 1.0
+                        rho = math.hypot(aa, bb)
+                        if rho > 1.0:
+                            continue
+                        # Jacobian pi^2 sinc(pi rho) = pi sin(pi rho) / rho, maplayout's form
+                        r = math.pi * rho
+                        sr = math.sin(r)
+                        jac = pi2 if rho == 0.0 else pi2 * (sr / r)
+                        wt = jac * (w[s] * w[t]) * scale
+                        if not wt > 0.0:
+                            continue
+                        # (cos phi, sin phi) = (a, b) / rho: no atan2 (rho = 0 is the +Z pole)
+                        f = 0.0 if rho == 0.0 else sr / rho
+                        sh.eval_into(f * aa, f * bb, math.cos(r), order, y)
+                        for c in range(n_c):
+                            g[c] += wt * y[c]
+                        hit = True
+                if hit:
+                    for c in range(n_c):
+                        for kk in range(n_k):
+                            acc[k, c, kk] += g[c] * blk[i, j, kk]
 
 
 def reconstruct(coeffs, dirs):

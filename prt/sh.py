@@ -155,6 +155,17 @@ def _evaluate_kernel(dirs, order, out):
         eval_into(dirs[k, 0], dirs[k, 1], dirs[k, 2], order, out[k])
 
 
+@jit
+def _evaluate_serial(dirs, order, out):
+    for k in range(dirs.shape[0]):
+        eval_into(dirs[k, 0], dirs[k, 1], dirs[k, 2], order, out[k])
+
+
+#: Below this many directions ``evaluate`` runs serially: waking the parallel pool costs
+#: more than the work (milliseconds on a loaded machine, against ~0.2 us per direction).
+SERIAL_BELOW = 2048
+
+
 def _check_dirs(directions, normalize=False):
     d = np.asarray(directions)
     if d.ndim != 2 or d.shape[1] != 3:
@@ -200,8 +211,10 @@ def evaluate(directions, order, dtype=np.float64, normalize=False):
         raise PrtError(f"dtype must be float32 or float64, got {dtype}")
     d = _check_dirs(directions, normalize)
     out = np.empty((d.shape[0], order * order), dtype=np.float64)
-    if d.shape[0]:
+    if d.shape[0] >= SERIAL_BELOW:
         _evaluate_kernel(d, order, out)
+    elif d.shape[0]:
+        _evaluate_serial(d, order, out)
     return out.astype(dtype, copy=False)
 
 

@@ -270,6 +270,55 @@ def test_angular_solid_angles_and_supersampling_cover_the_sphere():
         assert abs(c * 2 * math.sqrt(math.pi) - 4 * math.pi) <= 4 * math.pi * (2 / W) ** 2
 
 
+def angular_reference(pixels, order, q):
+    """The numpy implementation that the numba kernel replaced (kept as its oracle): the
+    same q x q Gauss–Legendre rule, vectorised over every sub-sample of the map."""
+    p = np.asarray(pixels, dtype=np.float64)
+    H, W, K = p.shape
+    x, w = np.polynomial.legendre.leggauss(q)
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    B = (1.0 - 2.0 * (np.arange(H)[:, None] + x[None, :]) / H)[:, :, None, None]
+    A = (2.0 * (np.arange(W)[:, None] + x[None, :]) / W - 1.0)[None, None, :, :]
+    wt = maplayout.angular_jacobian(A, B) * (w[None, :, None, None] * w[None, None, None, :])
+    wt = wt * (4.0 / (W * H))
+    keep = wt > 0.0
+    r = math.pi * np.hypot(A, B)
+    phi = np.arctan2(B, A)
+    d = np.stack(np.broadcast_arrays(np.sin(r) * np.cos(phi), np.sin(r) * np.sin(phi),
+                                     np.cos(r)), -1)
+    vals = np.broadcast_to(p[:, None, :, None, :], (H, q, W, q, K))
+    return sh.evaluate(d[keep], order).T @ (wt[keep][:, None] * vals[keep])
+
+
+@pytest.mark.parametrize(("shape", "order", "q"), [((33, 33, 3), 6, 2), ((40, 40, 1), 3, 1),
+                                                   ((17, 24, 2), 5, 3), ((1, 1, 3), 2, 4)])
+def test_angular_kernel_matches_the_numpy_quadrature(rng, shape, order, q):
+    """Same nodes, weights, r > 1 mask and Jacobian: only the summation order and the
+    direction formula (a/r, b/r instead of cos/sin of atan2) differ, so the coefficients
+    agree to a few ulps of the sum of |terms| (sum of weights * max pixel <= 4 pi)."""
+    pix = rng.random(shape)
+    got = envmap.project_angular(pix, order, supersample=q)
+    ref = angular_reference(pix, order, q)
+    assert np.abs(got - ref).max() <= 64 * EPS * 4 * math.pi
+
+
+def test_angular_kernel_matches_its_py_func_and_ignores_blocks(rng, monkeypatch):
+    pix = rng.random((9, 8, 2)).astype(np.float32)  # float32 maps are read in float64 blocks
+    x, w = np.polynomial.legendre.leggauss(2)
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    blk = pix.astype(np.float64)
+    jit_acc = np.zeros((3, 16, 2))
+    py_acc = np.zeros((3, 16, 2))
+    projection._angular_kernel(blk, 0, 9, 4, x, w, jit_acc)
+    projection._angular_kernel.py_func(blk, 0, 9, 4, x, w, py_acc)
+    assert np.abs(jit_acc).max() > 0.1
+    np.testing.assert_allclose(jit_acc, py_acc, rtol=0, atol=1e-15)
+    whole = envmap.project_angular(pix, 4)
+    np.testing.assert_allclose(jit_acc.sum(axis=0), whole, rtol=0, atol=1e-14)
+    monkeypatch.setattr(projection, "BLOCK_BYTES", 8 * 8 * 2 * 2)  # 2 rows per block
+    np.testing.assert_allclose(envmap.project_angular(pix, 4), whole, rtol=0, atol=1e-14)
+
+
 # ---------------------------------------------------------------- rotation
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers import random_dirs
 
-from prt import envmap, sh, window, zonal
+from prt import envmap, projection, sh, window, zonal
 from prt.errors import PrtError
 from prt.rotation import axis_angle_to_quat
 
@@ -75,7 +75,7 @@ def test_auto_window_is_the_weakest_non_negative_one():
     c = sun_coeffs()
     out, info = envmap.window(c, "auto")
     assert info.kind == "auto" and info.param > 0
-    Y = sh.evaluate(window.fibonacci_sphere(max(4096, 64 * 100)), 10)  # the search's own set
+    Y = sh.evaluate(window.fibonacci_sphere(max(4096, 64 * 100)), 10)  # the old search set
     assert (Y @ out).min() >= 0
     # weaker by more than the search's relative precision (1e-3) -> negative somewhere
     weaker, _ = window.window(c, "heat", info.param * (1 - 3e-3))
@@ -88,6 +88,102 @@ def test_auto_window_is_the_weakest_non_negative_one():
     assert info.param == 0.0 and np.array_equal(out, pos)
     with pytest.raises(PrtError, match="mean is negative"):
         window.window(-pos, "auto")
+
+
+def oracle_minimum(c, n=200_000, starts=24):
+    """Independent minimum of sum_i c_i y_i (C,) over the sphere: a dense Fibonacci set
+    (spacing ~0.008 rad, a twentieth of a lobe at order 10, unlike the search's cube
+    lattice), then scipy's Nelder–Mead in (theta, phi) from its lowest distinct points."""
+    from scipy.optimize import minimize
+
+    order = sh.order_of(c.shape[0])
+    d = window.fibonacci_sphere(n)
+    f = projection.reconstruct(c, d)  # in row blocks: bounded memory
+    y = np.empty(order * order)
+
+    def g(x):
+        s = math.sin(x[0])
+        sh.eval_into(s * math.cos(x[1]), s * math.sin(x[1]), math.cos(x[0]), order, y)
+        return float(y @ c)
+
+    best = f.min()
+    chosen = []
+    for i in np.argsort(f):
+        if len(chosen) == starts:
+            break
+        if any(d[i] @ d[j] > math.cos(0.3 / order) for j in chosen):
+            continue  # same basin as an earlier start
+        chosen.append(i)
+        x0 = [math.acos(np.clip(d[i, 2], -1, 1)), math.atan2(d[i, 1], d[i, 0])]
+        r = minimize(g, x0, method="Nelder-Mead",
+                     options={"xatol": 1e-10, "fatol": 1e-15, "maxiter": 2000})
+        best = min(best, r.fun)
+    return best
+
+
+def suns(order, rng):
+    """Three caps of different sizes and colours on a dim sky: isolated negative lobes."""
+    c = np.zeros((order * order, 3))
+    for rad, gain in ((0.15, [40, 30, 10]), (0.3, [5, 8, 12]), (0.08, [200, 0, 90])):
+        s = rng.normal(size=3)
+        s /= np.linalg.norm(s)
+        c += zonal.directional(zonal.disc(order, rad), s)[:, None] * np.array(gain)
+    c[0] += 0.05 * 2 * math.sqrt(math.pi)
+    return c
+
+
+def test_cube_lattice_covering_radius(rng):
+    """Every direction lies within pi / (2 sqrt(2) m) of the (6, m, m) lattice."""
+    m = 5
+    lat = window.cube_lattice(m).reshape(-1, 3)
+    np.testing.assert_allclose(np.linalg.norm(lat, axis=1), 1, rtol=1e-15)
+    d = random_dirs(rng, 20000)
+    far = np.arccos(np.clip((d @ lat.T).max(axis=1), -1, 1)).max()
+    assert 0.5 * math.pi / (2 * m) < far <= math.pi / (2 * math.sqrt(2) * m)
+
+
+def test_values_kernel_matches_py_func_and_sh(rng):
+    pts = random_dirs(rng, 12).reshape(3, 4, 3)
+    cc = rng.normal(size=(3, 16))
+    a, b = np.empty((3, 4)), np.empty((3, 4))
+    window._values_kernel(pts, cc, 4, a)
+    window._values_kernel.py_func(pts, cc, 4, b)
+    ref = np.einsum("psc,pc->ps", sh.evaluate(pts.reshape(-1, 3), 4).reshape(3, 4, 16), cc)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a, ref, rtol=0, atol=1e-13)
+
+
+def test_sphere_minimum_matches_an_independent_search(rng, monkeypatch):
+    """The lattice + Newton minimum equals a dense-set + Nelder–Mead minimum. Newton with
+    central differences of step h = 1e-3 of the lattice spacing has a gradient error
+    O(h^2 max|D^3 f|), which moves the minimum's value only by its square: far below the
+    tolerance 1e-10 max|f|; Nelder–Mead (xatol 1e-10) is as good at a non-degenerate
+    minimum. The returned direction must carry the returned value."""
+    c = suns(8, rng)
+    val, where = window.sphere_minimum(c)
+    scale = np.abs(sh.evaluate(window.fibonacci_sphere(4096), 8) @ c).max()
+    for k in range(3):
+        ref = oracle_minimum(c[:, k])
+        assert ref < 0
+        assert abs(val[k] - ref) <= 1e-10 * scale
+        assert abs(sh.evaluate(where[k][None], 8)[0] @ c[:, k] - val[k]) <= 1e-13 * scale
+    monkeypatch.setattr(window, "CACHE_BYTES", 8 * 64 * 100)  # lattice basis in blocks
+    np.testing.assert_array_equal(window.sphere_minimum(c)[0], val)
+
+
+@pytest.mark.parametrize("order", [5, 10])
+def test_auto_window_is_non_negative_everywhere_and_weakest(order, rng):
+    """On the independent search, the auto window's lighting is >= -1e-9 of its mean
+    (c_00 y_00) in every channel, while a window 3x the search's relative precision (1e-3)
+    weaker goes negative. Cases: the zonal sun (a ring-shaped, degenerate minimum) and
+    three coloured suns (isolated minima, a different t per channel, the largest wins)."""
+    for c in (sun_coeffs(order), suns(order, rng)):
+        out, info = envmap.window(c, "auto")
+        weaker, _ = window.window(c, "heat", info.param * (1 - 3e-3))
+        mins = [oracle_minimum(out[:, k], starts=8) for k in range(3)]
+        mean = out[0] / (2 * math.sqrt(math.pi))
+        assert all(mins[k] >= -1e-9 * mean[k] for k in range(3)), (mins, mean)
+        assert min(oracle_minimum(weaker[:, k], starts=8) for k in range(3)) < 0
 
 
 def test_irradiance_matches_ramamoorthi_hanrahan(rng):

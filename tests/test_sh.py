@@ -212,3 +212,10 @@ def test_kernel_matches_python(rng):
             sh.eval_into.py_func(v[0], v[1], v[2], order, b)
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(sh.evaluate(d, 3)[:, sh.index(2, 1)], real_sh(2, 1, d), atol=1e-14)
+
+
+def test_serial_and_parallel_paths_agree(rng):
+    d = random_dirs(rng, sh.SERIAL_BELOW + 5)
+    big = sh.evaluate(d, 7)
+    small = np.concatenate([sh.evaluate(d[i:i + 100], 7) for i in range(0, len(d), 100)])
+    np.testing.assert_array_equal(big, small)
