@@ -9,6 +9,13 @@ import os
 import tempfile
 from pathlib import Path
 
+from prt.errors import PrtError
+
+
+def _about(path, exc):
+    """The same OS error, naming the output ``path`` instead of a temporary file."""
+    return type(exc)(exc.errno, exc.strerror, str(path)) if exc.errno else exc
+
 
 @contextlib.contextmanager
 def atomic_path(path):
@@ -16,12 +23,20 @@ def atomic_path(path):
 
     Use it for libraries that insist on writing to a file name themselves (OpenEXR,
     Pillow, numpy's ``savez``). On an exception the temporary file is removed and
-    ``path`` is untouched. Parent folders are created.
+    ``path`` is untouched. Parent folders are created. An existing folder named
+    ``path`` is a :class:`PrtError`; operating-system failures of the temporary file
+    (no permission, a missing or read-only folder) and of the rename are ``OSError``
+    naming ``path`` (the CLI reports them as one line).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
-                               dir=path.parent)
+    if path.is_dir():
+        raise PrtError(f"cannot write {str(path)!r}: it is a folder; give a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
+                                   dir=path.parent)
+    except OSError as exc:
+        raise _about(path, exc) from None
     os.close(fd)
     try:
         yield Path(tmp)
@@ -29,7 +44,10 @@ def atomic_path(path):
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise _about(path, exc) from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -12,6 +12,9 @@ import numpy as np
 
 from prt.errors import PrtError
 
+#: Largest image side in pixels (the same bound as ``--size``).
+MAX_SIZE = 16384
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -39,8 +42,11 @@ class Camera:
             object.__setattr__(self, name, tuple(float(c) for c in v))
         if not (0.0 < float(self.vfov) < 180.0):
             raise PrtError(f"camera vfov must be in (0, 180) degrees, got {self.vfov}")
-        if int(self.width) < 1 or int(self.height) < 1:
-            raise PrtError(f"camera size must be positive, got {self.width}x{self.height}")
+        if not (1 <= int(self.width) <= MAX_SIZE and 1 <= int(self.height) <= MAX_SIZE):
+            # the upper bound is --size's: a typo like 1000000 would otherwise ask for
+            # terabytes of rays and die in numpy instead of saying why
+            raise PrtError(f"camera size must be 1..{MAX_SIZE} pixels each, got "
+                           f"{self.width}x{self.height}")
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
         f = np.subtract(self.target, self.origin)

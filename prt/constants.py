@@ -18,6 +18,13 @@ import numpy as np
 #: occluder is skipped.
 RAY_OFFSET_FACTOR = 1e-5
 
+#: Upper bound of the offset as a fraction of the vertex's longest incident edge: a small
+#: object in a large scene (a 1 m statue on a 1 km ground plane) would otherwise get an
+#: offset of 1e-5 of the kilometre, as large as its own contact shadows. 1e-2 is the
+#: ratio the scene-relative offset has on the 70k-face bunny (above), so scenes whose
+#: triangles are all larger than 1e-3 of the scene keep exactly that offset.
+RAY_OFFSET_EDGE_FACTOR = 1e-2
+
 #: Lower bound of the offset in float32 ulps of the vertex's own largest coordinate:
 #: a scene far from the origin (large |p|, small diagonal) needs an offset that is still
 #: representable as a change of the float32 origin. 64 ulps keeps a margin over the few

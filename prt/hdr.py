@@ -145,6 +145,11 @@ def read(path) -> tuple:
     if height == 0 or width == 0:
         raise PrtError(f"HDR '{p}' is empty ({width}x{height} pixels)")
     pos = end + 1
+    if len(data) - pos < 4 * height:
+        # every encoding spends at least 4 bytes per scanline: a header claiming more rows
+        # than that is truncated (and must not allocate H x W first: out of memory)
+        raise PrtError(f"HDR '{p}' is truncated: {len(data) - pos} bytes of pixel data "
+                       f"cannot hold {height} rows of {width} pixels")
     buf = np.frombuffer(data, dtype=np.uint8)
     rgbe = np.zeros((height, width, 4), dtype=np.uint8)
     status = _decode_kernel(buf, pos, height, width, rgbe)

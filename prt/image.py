@@ -36,6 +36,9 @@ __all__ = ["TONEMAPS", "to_display", "tonemap", "encode_srgb", "decode_srgb",
 #: Tone map names accepted by :func:`to_display`, in the kernel's numbering.
 TONEMAPS = ("none", "reinhard", "aces")
 
+#: Largest |exposure| in stops: 2**64 spans any float32 radiance that is not rounding noise.
+MAX_EXPOSURE = 64.0
+
 # Hill's ACES fit (BakingLab ACES.hlsl): sRGB -> (ACES AP1 via RRT_SAT) and back
 # (ODT_SAT -> sRGB). Both rows sum to 1, so grey stays grey.
 _ACES_IN = np.array([[0.59719, 0.35458, 0.04823],
@@ -152,7 +155,7 @@ def _scale(exposure):
         e = float(exposure)
     except (TypeError, ValueError):
         raise PrtError(f"exposure must be a number of stops, got {exposure!r}") from None
-    if not math.isfinite(e) or abs(e) > 64:
+    if not math.isfinite(e) or abs(e) > MAX_EXPOSURE:
         raise PrtError(f"exposure must be a finite number of stops in [-64, 64], got {exposure}")
     return 2.0 ** e
 

@@ -20,6 +20,7 @@ atomically. Per-frame timings (shading, image, file writing) are reported.
 
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,8 +76,9 @@ def spin_orientations(axis, frames, turns=1.0, start=_IDENTITY):
     """Spin about ``axis``: ``turns`` full turns over ``frames`` frames (the last frame
     stops one step short of the start, so the sequence loops seamlessly).
 
-    Built from quarter-turn keys about ``axis`` with :func:`key_orientations`, so frame k
-    is the rotation by 2 pi turns k / frames about ``axis``, composed after ``start``.
+    Frame k is the rotation by 2 pi turns k / frames about ``axis``, composed after
+    ``start`` (what slerping quarter-turn keys with :func:`key_orientations` gives, computed
+    per frame directly so that any number of turns costs O(frames)).
     """
     a = np.asarray(axis, dtype=np.float64)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0:
@@ -84,10 +86,12 @@ def spin_orientations(axis, frames, turns=1.0, start=_IDENTITY):
     turns = float(turns)
     if not math.isfinite(turns) or turns == 0:
         raise PrtError(f"turns must be a finite non-zero number, got {turns}")
-    n_keys = max(1, math.ceil(abs(turns) * 4))  # segments of at most a quarter turn
-    angles = np.linspace(0.0, 2.0 * math.pi * turns, n_keys + 1)
-    keys = [rotation.quat_mul(rotation.axis_angle_to_quat(a, t), start) for t in angles]
-    return key_orientations(keys, frames, endpoint=False)
+    frames = _frames(frames)
+    # Frame k turns by 2 pi (turns k mod frames) / frames: fmod is exact on floats, so a
+    # huge --turns neither builds millions of keys nor overflows (as linspace did).
+    frac = [math.fmod(turns * k, frames) / frames for k in range(frames)]
+    return np.array([rotation.quat_normalize(rotation.quat_mul(
+        rotation.axis_angle_to_quat(a, 2.0 * math.pi * f), start)) for f in frac])
 
 
 def crossfade_weights(n_maps, frames):
@@ -191,7 +195,8 @@ def animate(renderer, lights, orientations, weights, out_dir, background=None,
     lights : (M, C, 3) float, radiance SH coefficients of the M maps (unrotated)
     orientations : (T, 4) unit quaternions, the lighting rotation of each frame
     weights : (T, M) cross-fade weights of each frame (see :func:`crossfade_weights`)
-    out_dir : str or Path, created if needed; frames are ``frame_%04d.png``
+    out_dir : str or Path, created if needed; frames are ``frame_%04d.png`` (those of an
+        earlier, longer animation in the same folder are removed)
     background : prt.render.Background, optional (its envmaps, if any, are the M maps)
     exposure, tonemap : display encoding (``prt.image.to_display``)
     gif : bool, also write ``animation.gif``
@@ -217,7 +222,11 @@ def animate(renderer, lights, orientations, weights, out_dir, background=None,
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise PrtError(f"output {str(out_dir)!r} exists and is not a folder")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PrtError(f"cannot create output folder {str(out_dir)!r}: "
+                       f"{exc.strerror or exc}") from None
     base = _IDENTITY if base_rotation is None else rotation.quat_normalize(base_rotation)
     anim = Animation()
     buf = np.empty(renderer.shape + (3,), np.float32)
@@ -253,8 +262,25 @@ def animate(renderer, lights, orientations, weights, out_dir, background=None,
     if gif:
         anim.gif = out_dir / "animation.gif"
         write_gif(anim.gif, pictures, fps)
+    _remove_stale_frames(out_dir, q.shape[0])
     anim.total_s = time.perf_counter() - t_start
     return anim
+
+
+def _remove_stale_frames(out_dir, n_frames):
+    """Delete ``frame_NNNN.png`` left in ``out_dir`` by an earlier, longer animation.
+
+    Without this, re-running with fewer frames leaves the old tail behind, and a video
+    made from ``frame_*.png`` mixes two animations. Only names this module writes
+    (``frame_`` + digits + ``.png``) with an index >= ``n_frames`` are touched.
+    """
+    stale = [f for f in out_dir.glob("frame_*.png")
+             if re.fullmatch(r"frame_\d{4,}\.png", f.name) and int(f.name[6:-4]) >= n_frames]
+    for f in stale:
+        f.unlink()
+    if stale:
+        log.info("removed %d frames of an earlier, longer animation from %s", len(stale),
+                 out_dir)
 
 
 def write_gif(path, pictures, fps):

@@ -18,6 +18,7 @@ Images are (H, W, 3) float32 linear radiance in the environment map's units, row
 top.
 """
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -172,6 +173,7 @@ class Renderer:
     def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None,
                  face_twin=None, n_traced_faces=None):
         from prt.raycast import RayScene
+        from prt.transfer import trace_origin
 
         coeffs = np.asarray(coeffs)
         if coeffs.dtype not in (np.float32, np.float16):
@@ -197,13 +199,22 @@ class Renderer:
         if not 1 <= n_traced <= F:
             raise PrtError(f"n_traced_faces must be in [1, {F}], got {n_traced_faces!r}")
         twin = np.full(F, -1, np.int32) if face_twin is None else face_twin
+        traced_camera = camera
         if scene is None:
+            # far from the world origin, trace about the scene's centre (float32 rays:
+            # see prt.transfer.trace_origin); the camera moves with it
+            shift = trace_origin(positions)
+            if np.any(shift != 0.0):
+                positions = positions - shift
+                traced_camera = dataclasses.replace(
+                    camera, origin=tuple(np.subtract(camera.origin, shift)),
+                    target=tuple(np.subtract(camera.target, shift)))
             scene = RayScene(positions, self.faces[:n_traced])
         elif scene.n_faces != n_traced:
             raise PrtError(f"the ray scene has {scene.n_faces} faces but the mesh traces "
                            f"{n_traced} (n_traced_faces): build it from faces[:n_traced]")
         self.scene = scene
-        self.vbuffer = VisibilityBuffer.trace(camera, self.scene, spp,
+        self.vbuffer = VisibilityBuffer.trace(traced_camera, self.scene, spp,
                                               twins=(positions, self.faces, twin))
         self._radiance = np.empty((V, 3), np.float32)
         self._basis = {}  # SH order -> (N, C) float32 basis at the background directions

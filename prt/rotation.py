@@ -12,6 +12,7 @@ Shepperd, J. Guidance & Control 1978 (matrix to quaternion).
 """
 
 import math
+import numbers
 
 import numpy as np
 
@@ -32,10 +33,13 @@ def _q(q, name="quaternion"):
 def quat_normalize(q):
     """Unit quaternion in the direction of q, shape (..., 4); PrtError for a zero one."""
     a = _q(q)
-    n = np.linalg.norm(a, axis=-1, keepdims=True)
-    if np.any(n == 0.0):
+    # scaled by the largest component first: |q|**2 of quat:1e308,... overflows and of
+    # 1e-300,... underflows, and neither is a zero quaternion
+    big = np.max(np.abs(a), axis=-1, keepdims=True)
+    if np.any(big == 0.0):
         raise PrtError("zero quaternion has no rotation")
-    return a / n
+    a = a / big
+    return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
 def quat_mul(a, b):
@@ -118,9 +122,11 @@ def matrix_to_quat(R):
 def axis_angle_to_quat(axis, angle):
     """Unit quaternion of a rotation by ``angle`` radians about ``axis`` (right-hand rule)."""
     a = np.asarray(axis, dtype=np.float64)
-    n = np.linalg.norm(a) if a.shape == (3,) else 0.0
-    if a.shape != (3,) or not np.isfinite(n) or n == 0.0:
+    ok = a.shape == (3,) and np.all(np.isfinite(a)) and np.any(a != 0.0)
+    if not ok:
         raise PrtError(f"rotation axis must be a non-zero 3-vector, got {axis!r}")
+    a = a / np.max(np.abs(a))  # no overflow (or underflow) of |a|**2 for huge (tiny) axes
+    n = np.linalg.norm(a)
     if not np.isfinite(angle):
         raise PrtError(f"rotation angle must be finite, got {angle!r}")
     h = 0.5 * float(angle)
@@ -258,6 +264,14 @@ def from_spec(spec, where="rotate"):
     kind = given[0]
     if "degrees" in spec and kind != "axis":
         raise PrtError(f"{where}: 'degrees' goes with 'axis'")
+    # TOML has types: a string or a boolean where a number belongs is a mistake, even
+    # when Python's float() would take it ("90", true)
+    for key in (kind, "degrees"):
+        val = spec.get(key)
+        items = list(val) if isinstance(val, list | tuple | np.ndarray) else [val]
+        if key in spec and not all(isinstance(x, numbers.Real)
+                                   and not isinstance(x, bool | np.bool_) for x in items):
+            raise PrtError(f"{where}: {key} must be numbers, got {val!r}")
     try:
         if kind == "quaternion":
             return quat_normalize(np.asarray(spec["quaternion"], dtype=np.float64))

@@ -306,7 +306,8 @@ def _camera(ctx, data):
         if key in data:
             val = data[key]
             if isinstance(val, bool) or not isinstance(val, kind):
-                raise ctx.error("camera", key, f"{key} must be a number, got {val!r}")
+                what = "a number" if key == "vfov" else "an integer number of pixels"
+                raise ctx.error("camera", key, f"{key} must be {what}, got {val!r}")
             kw[key] = val
     try:
         return Camera(**kw)

@@ -29,7 +29,10 @@ are unbiased; they differ by the quadrature error of the unshadowed integral, O(
 for these stratified sets. The basis is evaluated (``prt.sh.eval_into``) only for the
 minority rays, so the projection costs far less than the ray casting.
 
-Rays start at p + eps n (embreex fixes tnear = 0; eps from :mod:`prt.constants`). Every
+Rays start at p + eps (n + t) (embreex fixes tnear = 0; eps from :mod:`prt.constants`;
+t the unit tangent into the vertex's own faces, :func:`inward_directions`, so that a
+vertex on a seam with another surface does not start on it), in a frame centred on the
+scene when it is far from the origin (:func:`trace_origin`). Every
 traced face (``faces[:n_traced_faces]``) occludes. A ray that reaches the back of a
 single-sided face gathers nothing (that side reflects no light, as Mitsuba's one-sided
 diffuse BSDF). A double-sided surface is two one-sided layers
@@ -67,6 +70,7 @@ from prt.constants import (
     FLOAT32_EPS,
     MIN_CHUNK_RAYS,
     N_BASE_SETS,
+    RAY_OFFSET_EDGE_FACTOR,
     RAY_OFFSET_FACTOR,
     RAY_OFFSET_FLOOR_ULPS,
 )
@@ -323,6 +327,9 @@ def check_settings(order, mode, samples, bounces, tolerance, seed):
         b = -1
     if b != bounces or b < 0:
         raise PrtError(f"bounces must be a non-negative integer, got {bounces!r}")
+    if b > MAX_BOUNCES:  # the tolerance mode's own limit; 1e9 bounces would run for days
+        raise PrtError(f"bounces must be at most {MAX_BOUNCES}, got {bounces!r} (use "
+                       f"--tolerance to iterate to convergence)")
     if tolerance is not None:
         try:
             tol = float(tolerance)
@@ -383,11 +390,75 @@ def _mesh_arrays(mesh):
     return P, N, F, A, two, twin, n_traced
 
 
-def ray_offsets(positions):
-    """Per-vertex origin offset eps (V,) in world units (see :mod:`prt.constants`)."""
+def ray_offsets(positions, faces=None):
+    """Per-vertex origin offset eps (V,) in world units (see :mod:`prt.constants`).
+
+    ``RAY_OFFSET_FACTOR`` times the scene diagonal, but (with ``faces``) at most
+    ``RAY_OFFSET_EDGE_FACTOR`` times the vertex's longest incident edge, and at least
+    ``RAY_OFFSET_FLOOR_ULPS`` float32 ulps of the vertex's largest coordinate.
+    """
     P = np.asarray(positions, dtype=np.float64)
     floor = RAY_OFFSET_FLOOR_ULPS * FLOAT32_EPS * np.max(np.abs(P), axis=1)
-    return np.maximum(RAY_OFFSET_FACTOR * diagonal(P), floor)
+    eps = np.full(P.shape[0], RAY_OFFSET_FACTOR * diagonal(P))
+    if faces is not None:
+        F = np.asarray(faces, dtype=np.int64)
+        edge = np.zeros(P.shape[0])
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            length = np.linalg.norm(P[F[:, a]] - P[F[:, b]], axis=1)
+            np.maximum.at(edge, F[:, a], length)
+            np.maximum.at(edge, F[:, b], length)
+        local = RAY_OFFSET_EDGE_FACTOR * edge
+        eps = np.where(local > 0.0, np.minimum(eps, local), eps)  # a lone point: no edges
+    return np.maximum(eps, floor)
+
+
+def inward_directions(positions, faces, normals):
+    """Per-vertex unit tangent (V, 3) pointing into the vertex's own faces (0 if none).
+
+    The sum over incident faces of (centroid - vertex), minus its normal component. At a
+    hard edge or a mesh boundary, where two surfaces meet (a Cornell-box wall on its
+    floor, a box on the ground, a crease-split corner), ``p + eps n`` lies exactly in the
+    plane of the other surface, on its triangles: Embree (tnear = 0) then reports a hit
+    at t = 0 for every ray, and the vertex came out fully shadowed (black seams). Moving
+    the origin a further ``eps`` into the vertex's own faces takes it off that plane, on
+    the correct side of it; in the interior of a smooth surface the nudge is a harmless
+    ``eps``-sized shift within the surface.
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    N = np.asarray(normals, dtype=np.float64)
+    acc = np.zeros_like(P)
+    size = np.zeros(P.shape[0])
+    centroid = P[F].mean(axis=1)
+    for k in range(3):
+        arm = centroid - P[F[:, k]]
+        np.add.at(acc, F[:, k], arm)
+        np.add.at(size, F[:, k], np.linalg.norm(arm, axis=1))
+    acc -= np.sum(acc * N, axis=1, keepdims=True) * N
+    norm = np.linalg.norm(acc, axis=1)
+    # a full symmetric fan (the inside of a regular grid) sums to rounding noise: no
+    # direction to normalise, no nudge
+    keep = norm > 1e-6 * size
+    return np.where(keep[:, None], acc / np.where(keep, norm, 1.0)[:, None], 0.0)
+
+
+def trace_origin(positions):
+    """The point (3,) float64 a scene is ray traced about: its bounding-box centre when
+    that is far from the world origin, else the origin itself (zeros).
+
+    Transfer (and a camera's view) is invariant under translation, but Embree works in
+    float32, whose spacing grows with |p|: a scene whose centre is farther from the
+    origin than its own diagonal (a building in map coordinates, an object translated by
+    1e6) would need ray offsets of many float32 ulps of |p| (the floor in
+    :func:`ray_offsets`), larger than its contact shadows or the whole scene. Such a
+    scene is traced with ``positions - trace_origin(positions)``; scenes near the origin
+    are traced bit for bit as they are.
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    centre = 0.5 * (P.min(axis=0) + P.max(axis=0))
+    if np.linalg.norm(centre) > diagonal(P):
+        return centre
+    return np.zeros(3)
 
 
 def unshadowed(normals, order):
@@ -449,12 +520,16 @@ def unshadowed_mc(normals, order, samples, seed=0):
 def vertex_rays(mesh, lo, hi, samples, seed=0):
     """The exact float32 rays the precompute casts for vertices lo..hi-1.
 
-    Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major. Used by the
-    benchmark to time raw Embree on the same rays.
+    Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major, in world
+    coordinates (the precompute itself traces a scene far from the origin about its
+    centre, :func:`trace_origin`). Used by the benchmark to time raw Embree on the same
+    rays.
     """
-    P, N = _mesh_arrays(mesh)[:2]
+    P, N, F = _mesh_arrays(mesh)[:3]
     smp = _Sampler(_positive_int(samples, "samples"), 1)
-    O, D, _, _ = smp.rays(P, N, ray_offsets(P), int(lo), int(hi), check_seed(seed))
+    eps = ray_offsets(P, F)
+    P_orig = P + eps[:, None] * inward_directions(P, F, N)
+    O, D, _, _ = smp.rays(P_orig, N, eps, int(lo), int(hi), check_seed(seed))
     return O, D
 
 
@@ -478,7 +553,12 @@ class _Checkpoint:
                 log.warning("checkpoint %s is for another job; starting over", self.folder)
         if not ok:
             self.clear()
-            self.folder.mkdir(parents=True, exist_ok=True)
+            try:
+                self.folder.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:  # checked before any ray is cast, not after hours
+                raise PrtError(f"cannot create checkpoint folder {str(self.folder)!r}: "
+                               f"{exc.strerror or exc} (is the output folder writable?)"
+                               ) from None
             atomic.write_text(manifest, json.dumps(key, sort_keys=True))
 
     def _file(self, i):
@@ -519,7 +599,10 @@ class _Checkpoint:
             h.update(np.ascontiguousarray(a).tobytes())
         return {"prt_version": prt.__version__, "mesh": h.hexdigest(), "order": order,
                 "mode": mode, "samples": samples, "seed": seed, "chunk": chunk,
-                "n_sets": N_BASE_SETS}
+                "n_sets": N_BASE_SETS,
+                # how ray origins are placed (trace_origin, ray_offsets, inward_directions):
+                # chunks cast from differently placed origins must not be mixed on resume
+                "origins": 2}
 
 
 # --------------------------------------------------------------------- compute
@@ -576,7 +659,10 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
 
     t0 = time.perf_counter()
     smp = _Sampler(samples, order)
-    eps = ray_offsets(P)
+    P = P - trace_origin(P)
+    eps = ray_offsets(P, F)
+    # origins p + eps (n + t): off the surface and off any surface meeting it at an edge
+    P_orig = P + eps[:, None] * inward_directions(P, F, N)
     scene = RayScene(P, F[:n_traced], threads=1)  # twins are never traced
     interreflect = mode == "interreflected"
     Ft = F[:n_traced]
@@ -586,7 +672,7 @@ def compute(mesh, order=5, mode="shadowed", samples=256, bounces=2, tolerance=No
 
     def work(i):
         lo, hi = bounds[i]
-        O, D, R, J = smp.rays(P, N, eps, lo, hi, seed)
+        O, D, R, J = smp.rays(P_orig, N, eps, lo, hi, seed)
         if interreflect:
             hits = scene.intersect(O, D, parallel=False, validate=False)
             free = hits.prim < 0

@@ -101,6 +101,19 @@ def main(argv=None) -> int:
     except PrtError as exc:
         print(f"prt: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        # a file system failure the library did not anticipate (a read-only or missing
+        # folder, a full disk): name the file, no traceback
+        name = exc.filename2 or exc.filename
+        what = f"{name}: " if name else ""
+        print(f"prt: error: {what}{exc.strerror or exc} (is the folder writable, is the disk "
+              f"full?)", file=sys.stderr)
+        return 1
+    except MemoryError:
+        # numpy's _ArrayMemoryError is a MemoryError: an absurd size or sample count
+        print("prt: error: out of memory; reduce the image size, samples, order or mesh "
+              "resolution", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("prt: interrupted", file=sys.stderr)
         return 130

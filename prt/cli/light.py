@@ -7,6 +7,7 @@ lat-long EXR of the reconstruction and a side-by-side preview PNG (original | SH
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -70,6 +71,12 @@ def run(args):
         q = parse(args.rotate)
     if args.preview_width < 8 or args.preview_width > 8192:
         raise PrtError(f"--preview-width must be in 8..8192, got {args.preview_width}")
+    # checked before anything is written: a bad second output must not leave the first
+    for flag, path, suffix in (("--preview", args.preview, ".png"),
+                               ("--reconstruction", args.reconstruction, ".exr")):
+        if path is not None and Path(path).suffix.lower() != suffix:
+            raise PrtError(f"{flag} {path!r}: the file name must end in {suffix} (it is "
+                           f"written as {suffix[1:].upper()})")
     env = envmap.load(args.map, layout=args.layout, clamp=args.clamp, part=args.part)
     light = lightfile.from_envmap(env, order, rotation=q, window=(kind, param))
     coeffs = light.coeffs
@@ -123,6 +130,9 @@ def preview_array(env, coeffs, rotation, width):
     original, recon = preview_images(env, coeffs, rotation, width)
     mean = float(np.mean(original @ np.array([0.2126, 0.7152, 0.0722])))
     stops = math.log2(0.5 / mean) if mean > 0 else 0.0
+    # a very dim or very bright (but valid) map: the display range's limit, not an error
+    # about an exposure the user never gave
+    stops = min(max(stops, -image.MAX_EXPOSURE), image.MAX_EXPOSURE)
     gap = np.full((original.shape[0], max(2, width // 64), 3), 64, np.uint8)
     halves = [image.to_display(x.astype(np.float32), stops, "reinhard") for x in (original, recon)]
     return np.concatenate([halves[0], gap, halves[1]], axis=1)
