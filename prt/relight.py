@@ -262,6 +262,8 @@ def animate(renderer, lights, orientations, weights, out_dir, background=None,
     if gif:
         anim.gif = out_dir / "animation.gif"
         write_gif(anim.gif, pictures, fps)
+    else:  # an earlier run's GIF would no longer match the frames
+        (out_dir / "animation.gif").unlink(missing_ok=True)
     _remove_stale_frames(out_dir, q.shape[0])
     anim.total_s = time.perf_counter() - t_start
     return anim

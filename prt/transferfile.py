@@ -121,6 +121,14 @@ class TransferData:
 
 
 def _check(d, where):
+    from prt.transfer import MODES
+
+    if d.mode not in MODES:
+        raise PrtError(f"{where}: unknown transfer mode {d.mode!r} (one of {', '.join(MODES)})")
+    if d.albedo.size and not (np.all(np.isfinite(d.albedo)) and d.albedo.min() >= 0.0
+                              and d.albedo.max() <= 1.0):
+        raise PrtError(f"{where}: albedo must be finite and in [0, 1] (got values in "
+                       f"[{np.nanmin(d.albedo):.3g}, {np.nanmax(d.albedo):.3g}])")
     V = d.positions.shape[0]
     C = int(d.order) ** 2
     want = (V, C) if d.mode != "interreflected" else (V, C, 3)

@@ -242,3 +242,31 @@ def test_camera_width_as_a_float_says_integer(scene, capsys):
     (scene / "fw.toml").write_text(SCENE.format(width="8.0"))
     assert main(["precompute", str(scene / "fw.toml"), "-o", str(scene / "fw.npz"), "-q"]) == 1
     _one_error_line(capsys, "width must be an integer", "8.0")
+
+
+def test_light_writes_no_json_when_the_preview_cannot_be_written(tmp_path):
+    from pathlib import Path
+
+    grace = Path(__file__).parent / "data" / "grace_latlong_256x128.exr"
+    (tmp_path / "taken.png").mkdir()  # the preview's name is taken by a folder
+    out2 = tmp_path / "l2.json"
+    assert main(["light", str(grace), "--order", "2", "-o", str(out2), "-q",
+                 "--preview", str(tmp_path / "taken.png")]) == 1
+    assert not out2.exists()
+
+
+def test_transfer_file_with_bad_mode_or_albedo_is_refused(tmp_path):
+    import numpy as np
+
+    from prt import transferfile
+    from prt.errors import PrtError
+
+    base = dict(coeffs=np.zeros((3, 4), np.float32), positions=np.eye(3),
+                normals=np.eye(3), faces=np.array([[0, 1, 2]]), albedo=np.full((3, 3), 0.5),
+                object_id=np.zeros(3), double_sided=np.zeros(1, bool), object_names=["a"],
+                order=2, mode="shadowed", samples=4, bounces=0, seed=0, scene_hash="x")
+    transferfile.TransferData(**base)
+    with pytest.raises(PrtError, match="unknown transfer mode"):
+        transferfile.TransferData(**{**base, "mode": "magic"})
+    with pytest.raises(PrtError, match="albedo"):
+        transferfile.TransferData(**{**base, "albedo": np.full((3, 3), 1.5)})

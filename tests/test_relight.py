@@ -149,3 +149,15 @@ def test_animate_rejects_bad_arguments(tmp_path):
     f.write_text("x")
     with pytest.raises(PrtError, match="not a folder"):
         relight.animate(r, L, q, np.ones((2, 1)), f)
+
+
+def test_a_rerun_without_gif_removes_the_old_one(tmp_path):
+    r = _small_renderer()
+    L = _lobe([0, 1, 0], [1.0, 1.0, 1.0])[None]
+    q = relight.spin_orientations([0, 1, 0], 2)
+    anim = relight.animate(r, L, q, np.ones((2, 1)), tmp_path, fps=10)
+    assert anim.gif.is_file()
+    relight.animate(r, L, q, np.ones((2, 1)), tmp_path, fps=10, gif=False)
+    assert not (tmp_path / "animation.gif").exists()
+    assert sorted(p.name for p in tmp_path.glob("frame_*.png")) == ["frame_0000.png",
+                                                                  "frame_0001.png"]

@@ -80,6 +80,13 @@ def run(args):
     env = envmap.load(args.map, layout=args.layout, clamp=args.clamp, part=args.part)
     light = lightfile.from_envmap(env, order, rotation=q, window=(kind, param))
     coeffs = light.coeffs
+    # the side outputs first: if one of them cannot be written, no light file claims success
+    if args.reconstruction:
+        envmap.write_reconstruction(args.reconstruction, coeffs, height=max(env.height, 16))
+        log.info("wrote %s", args.reconstruction)
+    if args.preview:
+        write_preview(args.preview, env, coeffs, q, args.preview_width)
+        log.info("wrote %s", args.preview)
     lightfile.save(args.output, coeffs, window=light.window, rotation=light.rotation,
                    source=light.source)
     info = light.window
@@ -89,12 +96,6 @@ def run(args):
              "" if info["param"] is None else f" {info['param']:.4g}", *dc)
     if order == 3 and not args.quiet:
         print(threejs_block(coeffs))
-    if args.reconstruction:
-        envmap.write_reconstruction(args.reconstruction, coeffs, height=max(env.height, 16))
-        log.info("wrote %s", args.reconstruction)
-    if args.preview:
-        write_preview(args.preview, env, coeffs, q, args.preview_width)
-        log.info("wrote %s", args.preview)
     return 0
 
 
