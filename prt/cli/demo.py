@@ -205,7 +205,6 @@ def run(args):
     from prt import envmap, image, relight
     from prt import scene as scenemod
     from prt.cli.render import parse_size
-    from prt.raycast import RayScene
     from prt.render import Background, Renderer
 
     t_start = time.perf_counter()
@@ -245,12 +244,11 @@ def run(args):
     q = sc.lighting.rotation
     background = Background("envmap", envmaps=(env,))
     first = transfers[MODES[0]]
-    traced = getattr(first, "n_traced_faces", None) or first.faces.shape[0]
-    rays = RayScene(first.positions, first.faces[:traced])  # twin faces are not traced
     images, renderers = {}, {}
     for mode in MODES:
-        renderers[mode] = Renderer.from_transfer(transfers[mode], camera, spp=args.spp,
-                                                 scene=rays)
+        # each renderer traces its own visibility buffer (a few tens of ms), so it also
+        # gets the renderer's handling of twins and of scenes far from the origin
+        renderers[mode] = Renderer.from_transfer(transfers[mode], camera, spp=args.spp)
         images[mode] = renderers[mode].frame(light, rotation=q, background=background).copy()
     if exposure is None:
         exposure = auto_exposure(images["unshadowed"], renderers["unshadowed"].vbuffer.alpha)
