@@ -179,15 +179,7 @@ def _read_pixels(p, part=0):
     """(pixels (H, W, K), channel names, EXR envmap attribute or None) of a file."""
     from prt import exr, hdr
 
-    if not p.exists():
-        raise PrtError(f"envmap file not found: '{p}'")
-    if not p.is_file():
-        raise PrtError(f"envmap path is not a file: '{p}'")
-    try:
-        with open(p, "rb") as f:
-            head = f.read(4)
-    except OSError as exc:
-        raise PrtError(f"cannot read envmap '{p}': {exc.strerror}") from None
+    head = exr.file_head(p, "envmap")
     if head == exr.MAGIC:
         img = exr.read(p, part=part)
         return img.pixels, img.channels, img.header.get("envmap")

@@ -89,17 +89,28 @@ def _plain(value):
     return value
 
 
+def file_head(path, noun, n=4) -> bytes:
+    """The first ``n`` bytes of the file ``path`` (to tell its format by magic number).
+
+    Raises PrtError naming the ``noun`` (e.g. "EXR", "envmap") when the path is missing,
+    not a regular file, or unreadable.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise PrtError(f"{noun} file not found: '{p}'")
+    if not p.is_file():
+        raise PrtError(f"{noun} path is not a file: '{p}'")
+    try:
+        with open(p, "rb") as f:
+            return f.read(n)
+    except OSError as exc:
+        raise PrtError(f"cannot read {noun} '{p}': {exc.strerror}") from None
+
+
 def check_magic(path) -> None:
     """Raise PrtError unless ``path`` is a readable file starting with the EXR magic."""
     p = Path(path)
-    if not p.is_file():
-        raise PrtError(f"EXR file not found: '{p}'")
-    try:
-        with open(p, "rb") as f:
-            head = f.read(4)
-    except OSError as exc:
-        raise PrtError(f"cannot read '{p}': {exc.strerror}") from None
-    if head != MAGIC:
+    if file_head(p, "EXR") != MAGIC:
         raise PrtError(f"'{p}' is not an OpenEXR file (bad magic number; is it a PNG/JPEG "
                        "or a renamed file?)")
 

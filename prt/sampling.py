@@ -36,22 +36,22 @@ _TWO_PI = 2.0 * math.pi
 # ------------------------------------------------------------------------ validation
 
 
-def _square(u):
-    a = np.asarray(u, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 2:
-        raise PrtError(f"square samples must have shape (N, 2), got {a.shape}")
+def _points(x, k, what):
+    """x as a finite (N, k) float64 array; PrtError naming ``what`` otherwise."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != k:
+        raise PrtError(f"{what} must have shape (N, {k}), got {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise PrtError("square samples contain NaN/Inf")
+        raise PrtError(f"{what} contain NaN/Inf")
     return a
+
+
+def _square(u):
+    return _points(u, 2, "square samples")
 
 
 def _dirs(d):
-    a = np.asarray(d, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise PrtError(f"directions must have shape (N, 3), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise PrtError("directions contain NaN/Inf")
-    return a
+    return _points(d, 3, "directions")
 
 
 def _wrap(phi):
