@@ -54,27 +54,6 @@ WELD_TOLERANCE = 1e-7
 #: rounding by more than 1e12.
 SINGULAR_DET = 1e-12
 
-#: Rays cast per work chunk. 2**17 rays is 3 MiB of float32 origins and directions and
-#: ~20 ms of casting per thread: large enough to amortise a Python-level round trip and
-#: Embree's per-call set-up (< 1%), small enough that the threads finish together
-#: (the last chunk leaves one core idle for at most its length: with 2**19 rays that
-#: cost ~5% of a 9M-ray interreflected bunny, measured) and an interrupted run loses
-#: little.
-CHUNK_RAYS = 1 << 17
-
-#: Smallest chunk worth a thread hand-off (~50 us of Python and pool overhead each):
-#: 2**15 rays take ~2 ms to cast, so the hand-off costs < 3%.
-MIN_CHUNK_RAYS = 1 << 15
-
-#: Number of differently shifted base lattices per sample count (see prt.sampling): each
+#: Number of differently shifted base lattices per sample count (see prt.geometry.sampling): each
 #: vertex uses one of them, rotated about its normal by its own angle.
 N_BASE_SETS = 16
-
-#: Interreflection stops when a bounce adds at most this fraction of the largest
-#: accumulated coefficient (per channel): the default of a scene's ``[transfer]`` table
-#: when it gives neither ``bounces`` nor ``tolerance``. A fixed 2 bounces leaves 4-7% of
-#: the light of the shipped scenes out on average (over 40% in their crevices, where
-#: most light is bounced); at 1e-4 the neglected tail of the geometric series is below
-#: 1e-3 of the total for albedos up to 0.9, and the extra bounces are sparse products
-#: costing a fraction of the ray casting.
-DEFAULT_TOLERANCE = 1e-4

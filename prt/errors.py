@@ -1,11 +1,38 @@
-"""The one error class for user mistakes.
+"""The error classes for user mistakes.
 
-Anything the user can cause (a missing file, a bad flag value, NaN pixels, a degenerate
-mesh) raises :class:`PrtError` with a one-line message naming the argument, the value and
-the likely cause. The CLI catches it and prints ``prt: error: <message>`` with exit code 1.
-Internal invariants use ``assert``.
+Anything the user can cause (a missing file, a bad parameter value, NaN pixels, a
+degenerate mesh) raises :class:`PrtError` with a one-line message naming the argument, the
+value and the likely cause. The CLI catches it and prints ``prt: error: <message>`` with
+exit code 1. Internal invariants use ``assert``.
+
+A bad value of a named library parameter raises :class:`ParamError`, which keeps the
+parameter's name apart from the rest of the message: the library speaks of ``samples``,
+and the CLI (only it) says ``--samples`` instead, and a scene file error points at the
+``samples`` key's line.
 """
 
 
 class PrtError(Exception):
     """A user-facing error: bad input, bad parameters, unreadable or corrupt files."""
+
+
+class ParamError(PrtError):
+    """A bad value of one named parameter.
+
+    Parameters
+    ----------
+    param : str
+        The library's name of the parameter (``"samples"``, ``"order"``, ...).
+    detail : str
+        The rest of the message, e.g. ``"must be a positive integer, got 0"``; the
+        message is ``f"{param} {detail}"``.
+    """
+
+    def __init__(self, param, detail):
+        self.param = str(param)
+        self.detail = str(detail)
+        super().__init__(f"{self.param} {self.detail}")
+
+    def renamed(self, name):
+        """The same message about the parameter called ``name`` (a flag, a scene key)."""
+        return f"{name} {self.detail}"

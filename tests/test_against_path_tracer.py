@@ -17,9 +17,13 @@ import trimesh
 from helpers import gauss_sphere
 from reference_tracer import ReferenceTracer
 
-from prt import mesh as meshmod
-from prt import sh, transfer
-from prt.shade import shade
+from prt import sh
+from prt.geometry import mesh as meshmod
+from prt.geometry import normals
+from prt.settings import TransferSettings
+from prt.shading.shade import shade
+from prt.transfer import compute as transfer
+from prt.transfer import sampler
 
 RHO_SPHERE = np.array([0.9, 0.5, 0.2])
 RHO_GROUND = np.array([0.3, 0.8, 0.6])
@@ -39,7 +43,7 @@ def scene():
     gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [4.0, 4.0], 40)
     P = np.vstack([sv, gv])
     F = np.vstack([s.faces, gf + len(sv)])
-    N = np.vstack([meshmod.vertex_normals(sv, s.faces), meshmod.vertex_normals(gv, gf)])
+    N = np.vstack([normals.vertex_normals(sv, s.faces), normals.vertex_normals(gv, gf)])
     A = np.vstack([np.broadcast_to(RHO_SPHERE, sv.shape), np.broadcast_to(RHO_GROUND, gv.shape)])
     mesh = SimpleNamespace(positions=P, normals=N, faces=F.astype(np.int64),
                            albedo=A.astype(np.float32), double_sided=np.zeros(len(F), bool))
@@ -69,8 +73,9 @@ def light_coeffs(order):
 def test_prt_matches_path_tracer(scene, mode, bounces, tolerance):
     mesh, face_albedo, probe = scene
     order, samples = 3, 1024
-    res = transfer.compute(mesh, order=order, mode=mode, samples=samples, bounces=bounces,
-                           tolerance=tolerance, seed=7)
+    res = transfer.compute(mesh, TransferSettings(
+        order=order, mode=mode, samples=samples, seed=7,
+        bounces=bounces if tolerance is None else None, tolerance=tolerance))
     assert tolerance is None or res.bounces >= 3
     L = light_coeffs(order)
     prt_rad = shade(np.ascontiguousarray(res.coeffs), L, mesh.albedo)[probe]
@@ -87,7 +92,7 @@ def test_prt_matches_path_tracer(scene, mode, bounces, tolerance):
     err = np.abs(prt_rad - ref)
     assert np.all(err < tol), np.c_[prt_rad, ref, err / scale]
     # and the comparison is not vacuous: shadows and bleeding change the answer a lot
-    unshadowed = shade(transfer.unshadowed(mesh.normals, order).astype(np.float32), L,
+    unshadowed = shade(sampler.unshadowed(mesh.normals, order).astype(np.float32), L,
                        mesh.albedo)[probe]
     assert np.max(np.abs(unshadowed - ref) / scale) > 0.2
 
@@ -101,13 +106,14 @@ def test_rendered_image_matches_path_tracer(scene):
     normals (the sphere's radial normal, the plane's +Y), so the difference is PRT's
     Monte Carlo error plus the per-vertex (Gouraud) interpolation of the transfer.
     """
-    from prt.camera import Camera
-    from prt.render import Background, Renderer
+    from prt.geometry.camera import Camera
+    from prt.render.background import Background
+    from prt.render.renderer import Renderer
 
     mesh, face_albedo, _ = scene
     order = 3
-    res = transfer.compute(mesh, order=order, mode="interreflected", samples=1024,
-                           tolerance=1e-4, seed=11)
+    res = transfer.compute(mesh, TransferSettings(order=order, mode="interreflected", samples=1024,
+                                                  tolerance=1e-4, seed=11))
     cam = Camera(origin=(1.6, 1.1, 2.2), target=(0.0, 0.35, 0.0), vfov=38, width=40, height=30)
     r = Renderer(cam, mesh.positions, mesh.faces, np.ascontiguousarray(res.coeffs),
                  mesh.albedo, spp=1)

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from prt.camera import Camera
 from prt.errors import PrtError
+from prt.geometry.camera import Camera
 
 
 def test_axes_and_pixel_formula():

@@ -8,9 +8,13 @@ import sys
 import numpy as np
 import pytest
 
-from prt import __version__, exr, image
+from prt import __version__
 from prt.cli import COMMANDS, main
-from prt.cli.demo import MODES, auto_exposure, cache_path, comparison_sheet
+from prt.cli.demo import auto_exposure, cache_path, comparison_sheet
+from prt.io import exr
+from prt.render import image
+from prt.settings import MODES, TransferSettings
+from prt.sh import rotation as shrot
 
 #: A demo run small enough for the test suite: 64x64 pixels, 16 rays per vertex on the
 #: 17k-vertex bunny scene (about 0.3 M rays per mode), 3 animation frames.
@@ -85,7 +89,7 @@ def test_demo_recomputes_a_corrupt_cache_file(tmp_path):
     reference = (tmp_path / "demo" / "shadowed.exr").read_bytes()
     victim.write_bytes(b"not a transfer file")
     assert main(args) == 0
-    from prt import transferfile
+    from prt.io import transferfile
 
     assert transferfile.load(victim).mode == "shadowed"
     assert (tmp_path / "demo" / "shadowed.exr").read_bytes() == reference
@@ -93,15 +97,19 @@ def test_demo_recomputes_a_corrupt_cache_file(tmp_path):
 
 def test_cache_name_holds_every_setting():
     h = "ab" * 32
-    base = cache_path(__import__("pathlib").Path("c"), h, "interreflected", 5, 256, 2, None, 0)
-    variants = [("interreflected", 5, 512, 2, None, 0), ("interreflected", 5, 256, 3, None, 0),
-                ("interreflected", 5, 256, 2, 1e-3, 0), ("interreflected", 5, 256, 2, None, 1),
-                ("interreflected", 6, 256, 2, None, 0), ("shadowed", 5, 256, 2, None, 0)]
-    names = {cache_path(base.parent, h, *v).name for v in variants}
-    assert base.name not in names and len(names) == len(variants)
+    base_st = TransferSettings(order=5, mode="interreflected", samples=256, bounces=2, seed=0)
+    base = cache_path(__import__("pathlib").Path("c"), h, base_st)
+    variants = [dict(samples=512), dict(bounces=3), dict(tolerance=1e-3), dict(seed=1),
+                dict(order=6), dict(mode="shadowed"), dict()]
+    names = {cache_path(base.parent, h, base_st.override(**v)).name for v in variants[:-1]}
+    assert base.name not in names and len(names) == len(variants) - 1
+    # the default (converged) tolerance is a setting of its own
+    assert cache_path(base.parent, h, TransferSettings(mode="interreflected")).name.endswith(
+        "-tol0.0001.npz")
     # the exact unshadowed transfer ignores the sampling settings
-    assert (cache_path(base.parent, h, "unshadowed", 5, 16, 0, None, 3)
-            == cache_path(base.parent, h, "unshadowed", 5, 1024, 2, None, 0))
+    un = TransferSettings(order=5, mode="unshadowed")
+    assert (cache_path(base.parent, h, un.override(samples=16, seed=3))
+            == cache_path(base.parent, h, un.override(samples=1024, bounces=2)))
 
 
 def test_auto_exposure_puts_the_percentile_at_the_target():
@@ -224,12 +232,13 @@ double_sided = true
 """)
     assert main(["demo", "--scene", str(tmp_path / "sheet.toml"), "-o", str(tmp_path / "o"),
                  "--size", "32x32", "--samples", "16", "--frames", "2", "-q"]) == 0
-    from prt import envmap as envmod
-    from prt import rotation, sh, zonal
+    from prt.geometry import rotation
+    from prt.lighting import envmap as envmod
+    from prt.sh import zonal
 
     # closed form: a flat white sheet, nothing occludes it, so each side's radiance is
     # (1/pi) sum_lm A_l L_lm y_lm(n) with n = -y underneath (the twins) and +y on top
-    L = sh.rotate(envmod.project(envmod.load(envmap), 3), rotation.euler_to_quat([0, 180, 0]))
+    L = shrot.rotate(envmod.project(envmod.load(envmap), 3), rotation.euler_to_quat([0, 180, 0]))
     side = {n: zonal.directional(zonal.clamped_cosine(3), [0.0, n, 0.0]) @ L / np.pi
             for n in (-1.0, 1.0)}
     assert np.all(np.abs(side[1.0] - side[-1.0]) > 0.2 * side[-1.0])  # the sides differ

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from prt import atomic, exr
-from prt.camera import Camera
+from prt import atomic
 from prt.cli import main
 from prt.errors import PrtError
+from prt.geometry.camera import Camera
+from prt.io import exr
 
 SCENE = """
 [camera]
@@ -118,7 +119,8 @@ def test_out_of_memory_is_one_line(scene, capsys):
 def test_spin_with_huge_turns(scene, capsys):
     # --turns 1e300 used to reach np.linspace with 4e300 keys: "Maximum allowed size
     # exceeded". Frame k is the rotation by 2 pi turns k / frames (mod a turn), exactly.
-    from prt import relight, rotation
+    from prt.geometry import rotation
+    from prt.render import relight
 
     q = relight.spin_orientations((0.0, 1.0, 0.0), 8, turns=2.5)
     for k in range(8):
@@ -134,7 +136,7 @@ def test_spin_with_huge_turns(scene, capsys):
 def test_hdr_header_claiming_a_huge_image_is_truncated(tmp_path):
     # A 600-byte file whose resolution line claims 1e8 x 2e8 pixels used to allocate the
     # 80-PB RGBE buffer before noticing the data is missing (numpy MemoryError).
-    from prt import hdr
+    from prt.io import hdr
 
     p = tmp_path / "liar.hdr"
     p.write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 100000000 +X 200000000\n"
@@ -146,7 +148,7 @@ def test_hdr_header_claiming_a_huge_image_is_truncated(tmp_path):
 def test_os_error_is_one_line(scene, capsys, monkeypatch):
     # Any OSError the library does not turn into a PrtError (a disk filling up while a
     # PNG is encoded, here simulated) is reported as one line naming the file.
-    from prt import image
+    from prt.render import image
 
     def full(*a, **k):
         raise OSError(28, "No space left on device", str(scene / "x.exr"))
@@ -204,7 +206,7 @@ def test_relight_with_fewer_frames_removes_the_old_tail(scene):
 @pytest.mark.parametrize("q", [(1e308, 1e308, 0.0, 0.0), (1e-300, 0.0, 0.0, 0.0)])
 def test_quaternion_with_huge_or_tiny_components_is_not_zero(q):
     # |q|**2 overflowed to inf (or underflowed to 0): "zero quaternion has no rotation"
-    from prt import rotation
+    from prt.geometry import rotation
 
     u = rotation.quat_normalize(q)
     np.testing.assert_allclose(u, np.asarray(q) / max(abs(c) for c in q)
@@ -216,7 +218,7 @@ def test_quaternion_with_huge_or_tiny_components_is_not_zero(q):
 def test_huge_rotation_axis_is_one_line(scene, capsys):
     # axis:1e308,1e308,0,DEG printed numpy's "overflow encountered in dot" warning and then
     # called the axis zero; it is the axis (1, 1, 0)/sqrt(2)
-    from prt import rotation
+    from prt.geometry import rotation
 
     np.testing.assert_allclose(rotation.axis_angle_to_quat((1e308, 1e308, 0.0), 1.0),
                                rotation.axis_angle_to_quat((1.0, 1.0, 0.0), 1.0), rtol=1e-15)
@@ -258,8 +260,8 @@ def test_light_writes_no_json_when_the_preview_cannot_be_written(tmp_path):
 def test_transfer_file_with_bad_mode_or_albedo_is_refused(tmp_path):
     import numpy as np
 
-    from prt import transferfile
     from prt.errors import PrtError
+    from prt.io import transferfile
 
     base = dict(coeffs=np.zeros((3, 4), np.float32), positions=np.eye(3),
                 normals=np.eye(3), faces=np.array([[0, 1, 2]]), albedo=np.full((3, 3), 0.5),

@@ -9,8 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prt import envmap, exr, image, lightfile, maplayout, sh
 from prt.cli import main
+from prt.io import exr, lightfile
+from prt.lighting import envmap, projection
+from prt.lighting import layout as maplayout
+from prt.render import image
+from prt.sh import rotation as shrot
 
 DATA = Path(__file__).parent / "data"
 GRACE = DATA / "grace_latlong_256x128.exr"
@@ -54,11 +58,11 @@ def test_rotation_and_window_are_applied_in_sh_space(tmp_path, capsys):
                      "hann", "-o", tmp_path / "r.json")
     assert code == 0
     light = lightfile.load(tmp_path / "r.json")
-    from prt import window
-    from prt.rotation import axis_angle_to_quat
+    from prt.geometry.rotation import axis_angle_to_quat
+    from prt.sh import window
 
     q = axis_angle_to_quat([0, 1, 0], math.pi / 2)
-    ref, _ = window.window(sh.rotate(envmap.project(envmap.load(GRACE), 4), q), "hann")
+    ref, _ = window.window(shrot.rotate(envmap.project(envmap.load(GRACE), 4), q), "hann")
     np.testing.assert_allclose(light.coeffs, ref, atol=1e-13)
     np.testing.assert_allclose(light.rotation, q, atol=1e-15)
     assert light.window["kind"] == "hann" and light.window["param"] == 4.0
@@ -81,7 +85,7 @@ def test_preview_and_reconstruction_outputs(tmp_path, capsys):
     env, c = envmap.load(GRACE), lightfile.load(tmp_path / "g.json").coeffs
     assert np.array_equal(a, preview_array(env, c, None, 64))
     orig, recon = preview_images(env, c, None, 64)
-    np.testing.assert_allclose(recon, envmap.reconstruct(c, maplayout.latlong_directions(32, 64)))
+    np.testing.assert_allclose(recon, projection.reconstruct(c, maplayout.latlong_directions(32, 64)))
     # a 256-wide map at 64 preview columns: each preview centre falls between map centres
     np.testing.assert_allclose(orig, envmap.lookup(env, maplayout.latlong_directions(32, 64)))
     assert a[:, 64:66].max() == a[:, 64:66].min() == 64  # the grey separator
@@ -93,7 +97,7 @@ def test_preview_and_reconstruction_outputs(tmp_path, capsys):
     rec = exr.read(tmp_path / "r.exr")
     assert rec.header["envmap"] == "ENVMAP_LATLONG" and rec.pixels.shape == (128, 256, 3)
     c = lightfile.load(tmp_path / "g.json").coeffs
-    ref = envmap.reconstruct(c, maplayout.latlong_directions(128, 256))
+    ref = projection.reconstruct(c, maplayout.latlong_directions(128, 256))
     np.testing.assert_allclose(rec.pixels, ref, rtol=1e-6, atol=1e-6)
 
 
@@ -101,13 +105,13 @@ def test_preview_follows_the_rotation():
     """A sun toward +Z rotated by +90 deg about Y moves to +X (R z = x), which a lat-long
     preview shows at u = 1/4, v = 1/2, in both the map half and the SH half."""
     from prt.cli.light import preview_images
-    from prt.rotation import axis_angle_to_quat
+    from prt.geometry.rotation import axis_angle_to_quat
 
     D = maplayout.latlong_directions(64, 128)
     env = envmap.from_array(np.where((D[..., 2] > math.cos(0.2))[..., None], 100.0, 1.0),
                             "latlong")
     q = axis_angle_to_quat([0, 1, 0], math.pi / 2)
-    c = sh.rotate(envmap.project(env, 8), q)
+    c = shrot.rotate(envmap.project(env, 8), q)
     for img in preview_images(env, c, q, 64):
         i, j = np.unravel_index(np.argmax(img[..., 0]), img.shape[:2])
         assert abs((j + 0.5) / 64 - 0.25) < 2 / 64 and abs((i + 0.5) / 32 - 0.5) < 2 / 32
@@ -135,7 +139,7 @@ def test_bad_inputs_fail_cleanly(tmp_path, capsys):
         ([tmp_path / "missing.exr"], "not found"),
         ([tmp_path / "notexr.exr"], "neither OpenEXR nor Radiance HDR"),
         ([tmp_path / "trunc.exr"], "truncated or corrupt"),
-        ([tmp_path / "sq.exr", "--layout", "latlong"], "must be exactly 2:1"),
+        ([tmp_path / "sq.exr", "--layout", "latlong"], "--layout latlong does not fit"),
         ([tmp_path / "empty.hdr"], "empty"),
         ([GRACE, "--order", 0], "--order must be an integer in 1..64"),
         ([GRACE, "--order", 100000], "--order must be an integer in 1..64"),

@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from prt import scene as scenemod
-from prt import transfer, transferfile
 from prt.cli import main
 from prt.cli.precompute import checkpoint_folder
+from prt.io import scene as scenemod
+from prt.io import transferfile
+from prt.settings import TransferSettings
+from prt.transfer import compute as transfer
 
 SCENE = """\
 [transfer]
@@ -51,7 +53,7 @@ def test_precompute_writes_a_loadable_file_and_a_summary(scene_file, tmp_path, c
     assert d.coeffs.shape == (V, 9) and d.mode == "shadowed" and d.samples == 16
     assert d.object_names == ["ball", "ground"]
     # the file holds exactly what the library computes for the scene
-    ref = transfer.compute(sc.build(), order=3, mode="shadowed", samples=16, seed=3)
+    ref = transfer.compute(sc.build(), TransferSettings(order=3, mode="shadowed", samples=16, seed=3))
     assert d.coeffs.tobytes() == ref.coeffs.tobytes()
     assert not checkpoint_folder(out).exists()
 
@@ -66,8 +68,8 @@ def test_double_sided_object_is_written_with_its_twin_layer(scene_file, tmp_path
     d = transferfile.load(out)
     m = scenemod.load(scene_file).build()
     n_ball = len(trimesh.creation.icosphere(4).faces)
-    assert d.n_traced_faces == n_ball + 128 == m.n_traced_faces
-    np.testing.assert_array_equal(d.face_twin, m.face_twin)
+    assert d.twins.n_traced == n_ball + 128 == m.twins.n_traced
+    np.testing.assert_array_equal(d.twins.face_twin, m.twins.face_twin)
     assert d.faces.shape[0] == n_ball + 128 + n_ball
     # the ball's outside (its first vertices) and inside (twins) differ: the inside of
     # a closed ball sees nothing
@@ -102,8 +104,8 @@ def test_resume_after_interruption_gives_the_same_bytes(scene_file, tmp_path, ca
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        transfer.compute(sc.build(), order=3, mode="shadowed", samples=16, seed=3,
-                         checkpoint=checkpoint_folder(out), progress=interrupt)
+        transfer.compute(sc.build(), TransferSettings(order=3, mode="shadowed", samples=16, seed=3),
+                                                      checkpoint=checkpoint_folder(out), progress=interrupt)
     assert any(checkpoint_folder(out).glob("chunk_*.npz"))
     capsys.readouterr()
     assert main(["precompute", str(scene_file), "-o", str(out), "--resume"]) == 0
@@ -116,13 +118,15 @@ def test_resume_after_interruption_gives_the_same_bytes(scene_file, tmp_path, ca
 
 
 def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeypatch, capsys):
+    from prt.cli import precompute as cli_precompute
+
     real = transfer.compute
 
     def interrupted(*a, **k):
         k["progress"] = lambda n: (_ for _ in ()).throw(KeyboardInterrupt)
         return real(*a, **k)
 
-    monkeypatch.setattr(transfer, "compute", interrupted)
+    monkeypatch.setattr(cli_precompute, "compute", interrupted)
     out = tmp_path / "t.npz"
     assert main(["precompute", str(scene_file), "-o", str(out)]) == 130
     err = capsys.readouterr().err

@@ -5,8 +5,9 @@ import pytest
 import trimesh
 from PIL import Image
 
-from prt import exr, image
 from prt.cli import main
+from prt.io import exr
+from prt.render import image
 
 SCENE = """
 [camera]

@@ -5,8 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prt import envmap, exr, hdr
 from prt.errors import PrtError
+from prt.io import exr, hdr
+from prt.lighting import envmap
 
 DATA = Path(__file__).parent / "data"
 

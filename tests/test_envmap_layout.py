@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from helpers import random_dirs
 
-from prt import maplayout as ML
+from prt.lighting import layout as ML
 
 # (u, v) -> direction pins straight from docs/CONVENTIONS.md
 LATLONG_PINS = [

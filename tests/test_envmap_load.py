@@ -7,8 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prt import envmap, exr, maplayout
 from prt.errors import PrtError
+from prt.io import exr
+from prt.lighting import envmap, projection
+from prt.lighting import layout as maplayout
+from prt.sh import rotation as shrot
 
 DATA = Path(__file__).parent / "data"
 GRACE = DATA / "grace_latlong_256x128.exr"
@@ -42,9 +45,9 @@ def test_layout_guess_and_override(tmp_path, caplog):
     assert "envmap attribute" in caplog.text
     with pytest.raises(PrtError, match="cube map"):
         envmap.load(tmp_path / "cube.exr")
-    with pytest.raises(PrtError, match="must be exactly 2:1"):
+    with pytest.raises(PrtError, match="layout latlong does not fit.*exactly 2:1"):
         envmap.load(tmp_path / "sq.exr", layout="latlong")
-    with pytest.raises(PrtError, match="must be square"):
+    with pytest.raises(PrtError, match="an angular map is square"):
         envmap.load(tmp_path / "ll.exr", layout="angular")
     with pytest.raises(PrtError, match="layout must be one of"):
         envmap.load(tmp_path / "ll.exr", layout="cubemap")
@@ -52,7 +55,7 @@ def test_layout_guess_and_override(tmp_path, caplog):
 
 def test_wrong_aspect_cannot_be_guessed(tmp_path):
     exr.write(tmp_path / "odd.exr", np.ones((4, 7, 3)))
-    with pytest.raises(PrtError, match="cannot guess the layout.*7x4"):
+    with pytest.raises(PrtError, match="layout cannot be guessed.*7x4"):
         envmap.load(tmp_path / "odd.exr")
 
 
@@ -108,7 +111,8 @@ def test_invalid_pixels_are_counted():
         envmap.from_array(bad_pixels(), "latlong")
     msg = str(exc.value)
     assert "5 of 128 pixels" in msg and "2 NaN" in msg and "2 Inf" in msg
-    assert "1 negative" in msg and "--clamp" in msg
+    # the library names its parameter (clamp); the CLI says --clamp (test_cli_light)
+    assert "1 negative" in msg and msg.startswith("clamp is off")
 
 
 def test_clamp_repairs_invalid_pixels(caplog):
@@ -150,9 +154,8 @@ def test_lookup_hits_pixel_centres_and_wraps(rng):
 
 def test_lookup_of_a_rotated_map_matches_rotated_coefficients():
     """lookup(..., rotation=q) shows L(R^-1 w): a sun toward +Z rotated +90 deg about Y
-    is seen toward +X, where sh.rotate puts the SH lighting's peak too."""
-    from prt import sh
-    from prt.rotation import axis_angle_to_quat
+    is seen toward +X, where rotation.rotate puts the SH lighting's peak too."""
+    from prt.geometry.rotation import axis_angle_to_quat
 
     D = maplayout.latlong_directions(32, 64)
     env = envmap.from_array(np.where((D[..., 2] > math.cos(0.3))[..., None], 10.0, 0.0),
@@ -160,8 +163,8 @@ def test_lookup_of_a_rotated_map_matches_rotated_coefficients():
     q = axis_angle_to_quat([0, 1, 0], math.pi / 2)
     assert envmap.lookup(env, [1.0, 0, 0], rotation=q).min() == 10.0
     assert envmap.lookup(env, [0, 0, 1.0], rotation=q).max() == 0.0
-    c = sh.rotate(envmap.project(env, 6), q)
-    peak = envmap.reconstruct(c, np.array([[1.0, 0, 0], [0, 0, 1.0], [-1.0, 0, 0]]))
+    c = shrot.rotate(envmap.project(env, 6), q)
+    peak = projection.reconstruct(c, np.array([[1.0, 0, 0], [0, 0, 1.0], [-1.0, 0, 0]]))
     assert peak[0, 0] > 5 * abs(peak[1, 0]) and peak[0, 0] > 5 * abs(peak[2, 0])  # ringing
 
 

@@ -13,9 +13,11 @@ random directions avoid.
 import numpy as np
 import pytest
 
-from prt import envlookup, envmap, maplayout
 from prt.errors import PrtError
-from prt.rotation import as_matrix, axis_angle_to_quat
+from prt.geometry.rotation import as_matrix, axis_angle_to_quat
+from prt.lighting import envmap
+from prt.lighting import layout as maplayout
+from prt.lighting import lookup as envlookup
 
 
 def numpy_lookup(env, dirs, filter="bilinear", rotation=None):

@@ -20,8 +20,12 @@ from helpers import gauss_sphere
 from scipy.special import spherical_in
 from sh_oracle import real_sh_all
 
-from prt import envmap, maplayout, projection, sh, zonal
-from prt.rotation import axis_angle_to_quat, quat_conj, quat_rotate
+from prt import sh
+from prt.geometry.rotation import axis_angle_to_quat, quat_conj, quat_rotate
+from prt.lighting import envmap, projection
+from prt.lighting import layout as maplayout
+from prt.sh import rotation as shrot
+from prt.sh import zonal
 
 EPS = np.finfo(np.float64).eps
 
@@ -74,7 +78,7 @@ def test_latlong_projection_is_exact_for_piecewise_constant_pixels(rng):
     """Random 16x8 pixels, order 6: every coefficient equals the brute-force cell
     integral to 1e-13 (about 100 eps times the coefficient scale)."""
     pixels = rng.random((8, 16))
-    got = envmap.project_latlong(pixels, 6)[:, 0]
+    got = projection.project_latlong(pixels, 6)[:, 0]
     ref = brute_force_latlong(pixels, 6)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
 
@@ -84,7 +88,7 @@ def test_centre_rule_is_not_exact_at_64_rows(rng):
     64 rows, so the exact integration is doing real work (this test would fail if the
     two agreed)."""
     pix = rng.random((64, 128, 1))
-    exact = envmap.project_latlong(pix, 6)
+    exact = projection.project_latlong(pix, 6)
     D = maplayout.latlong_directions(64, 128).reshape(-1, 3)
     sa = np.asarray(maplayout.latlong_solid_angles(64, 128)).reshape(-1)
     centre = sh.evaluate(D, 6).T @ (sa[:, None] * pix.reshape(-1, 1))
@@ -93,9 +97,9 @@ def test_centre_rule_is_not_exact_at_64_rows(rng):
 
 def test_row_blocks_do_not_change_the_result(rng, monkeypatch):
     pix = rng.random((32, 64, 3))
-    whole = envmap.project_latlong(pix, 5)
+    whole = projection.project_latlong(pix, 5)
     monkeypatch.setattr(projection, "BLOCK_BYTES", 64 * 3 * 8 * 3)  # 3 rows per block
-    np.testing.assert_allclose(envmap.project_latlong(pix, 5), whole, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(projection.project_latlong(pix, 5), whole, rtol=0, atol=1e-14)
 
 
 # ---------------------------------------------------------------- constant map
@@ -106,7 +110,7 @@ def test_constant_map(H):
     """A constant c gives L00 = 2 sqrt(pi) c and every other coefficient below 1e-6 c
     (in fact at rounding level: the cells tile the sphere exactly)."""
     c = 3.5
-    L = envmap.project_latlong(np.full((H, 2 * H, 3), c), 8)
+    L = projection.project_latlong(np.full((H, 2 * H, 3), c), 8)
     np.testing.assert_allclose(L[0], 2.0 * math.sqrt(math.pi) * c, rtol=1e-13)
     assert np.abs(L[1:]).max() < 1e-12 * c
 
@@ -139,7 +143,7 @@ def test_polynomial_map_is_band_limited():
     assert np.abs(exact[9:]).max() < 1e-13
     errs = []
     for H in (32, 64, 128):
-        got = envmap.project_latlong(latlong_map(poly, H), order)[:, 0]
+        got = projection.project_latlong(latlong_map(poly, H), order)[:, 0]
         tol = second_order_tol(exact, order, math.pi / H)
         assert np.all(np.abs(got - exact) <= tol)
         errs.append((np.abs(got[:9] - exact[:9]).max(), np.abs(got[9:]).max()))
@@ -163,7 +167,7 @@ def test_polar_cap_is_exact(pole):
         pix[:k] = 1.0
     else:
         pix[H - k:] = 1.0
-    got = envmap.project_latlong(pix, order)[:, 0]
+    got = projection.project_latlong(pix, order)[:, 0]
     ref = zonal.directional(zonal.disc(order, a), np.array([0.0, pole, 0.0]))
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
 
@@ -179,7 +183,7 @@ def test_sun_disc_toward_arbitrary_direction():
     s = np.array([1.0, 2.0, -3.0]) / math.sqrt(14.0)
     D = maplayout.latlong_directions(H, 2 * H)
     pix = (D @ s >= math.cos(a)).astype(np.float64)
-    got = envmap.project_latlong(pix, order)[:, 0]
+    got = projection.project_latlong(pix, order)[:, 0]
     ref = zonal.directional(zonal.disc(order, a), s)
     delta = math.pi / (2 * H) + math.pi / (2 * H)
     l = bands(order)
@@ -199,7 +203,7 @@ def test_orientation_pins(axis):
     poles), so the direction is exact to rounding (1e-12)."""
     d = np.array(axis, dtype=np.float64)
     D = maplayout.latlong_directions(128, 256)
-    c = envmap.project_latlong((D @ d > math.cos(0.15)).astype(float), 2)[:, 0]
+    c = projection.project_latlong((D @ d > math.cos(0.15)).astype(float), 2)[:, 0]
     v = np.array([c[3], c[1], c[2]])
     np.testing.assert_allclose(v / np.linalg.norm(v), d, atol=1e-12)
     assert c[0] > 0
@@ -214,7 +218,7 @@ def test_latlong_and_angular_agree_with_the_closed_form(tmp_path):
     within the second-order tolerance of 4 pi i_l(2) y_lm(s), and so they agree with each
     other within the sum of the two. (float32 storage adds at most 2^-24 relative, far
     below these tolerances.)"""
-    from prt import exr
+    from prt.io import exr
 
     order, kappa = 6, 2.0
     s = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
@@ -241,7 +245,7 @@ def test_analytic_maps_survive_the_exr_file(tmp_path, name):
     """The analytic maps above, written as float32 EXR and loaded back, project to the
     float64 array's coefficients within float32 rounding: |dc_i| <= 2^-24 max|f| *
     4 pi * max|y_i| with max|y_l| <= sqrt((2l+1)/(4 pi)). (The constant 3.5 is exact.)"""
-    from prt import exr
+    from prt.io import exr
 
     H, order = 64, 6
     D = maplayout.latlong_directions(H, 2 * H)
@@ -249,7 +253,7 @@ def test_analytic_maps_survive_the_exr_file(tmp_path, name):
          "sun": 40.0 * (D @ np.array([0.6, 0.0, 0.8]) > math.cos(0.3))}[name]
     exr.write(tmp_path / "m.exr", np.repeat(f[..., None], 3, axis=-1))
     got = envmap.project(envmap.load(tmp_path / "m.exr"), order)
-    ref = envmap.project_latlong(f, order)[:, 0]
+    ref = projection.project_latlong(f, order)[:, 0]
     l = bands(order)
     tol = 2.0 ** -24 * np.abs(f).max() * 4 * math.pi * np.sqrt((2 * l + 1) / (4 * math.pi))
     for k in range(3):
@@ -266,7 +270,7 @@ def test_angular_solid_angles_and_supersampling_cover_the_sphere():
     W = 256
     pix = np.ones((W, W, 1))
     for q in (1, 2, 3):
-        c = envmap.project_angular(pix, 1, supersample=q)[0, 0]
+        c = projection.project_angular(pix, 1, supersample=q)[0, 0]
         assert abs(c * 2 * math.sqrt(math.pi) - 4 * math.pi) <= 4 * math.pi * (2 / W) ** 2
 
 
@@ -297,7 +301,7 @@ def test_angular_kernel_matches_the_numpy_quadrature(rng, shape, order, q):
     direction formula (a/r, b/r instead of cos/sin of atan2) differ, so the coefficients
     agree to a few ulps of the sum of |terms| (sum of weights * max pixel <= 4 pi)."""
     pix = rng.random(shape)
-    got = envmap.project_angular(pix, order, supersample=q)
+    got = projection.project_angular(pix, order, supersample=q)
     ref = angular_reference(pix, order, q)
     assert np.abs(got - ref).max() <= 64 * EPS * 4 * math.pi
 
@@ -313,10 +317,10 @@ def test_angular_kernel_matches_its_py_func_and_ignores_blocks(rng, monkeypatch)
     projection._angular_kernel.py_func(blk, 0, 9, 4, x, w, py_acc)
     assert np.abs(jit_acc).max() > 0.1
     np.testing.assert_allclose(jit_acc, py_acc, rtol=0, atol=1e-15)
-    whole = envmap.project_angular(pix, 4)
+    whole = projection.project_angular(pix, 4)
     np.testing.assert_allclose(jit_acc.sum(axis=0), whole, rtol=0, atol=1e-14)
     monkeypatch.setattr(projection, "BLOCK_BYTES", 8 * 8 * 2 * 2)  # 2 rows per block
-    np.testing.assert_allclose(envmap.project_angular(pix, 4), whole, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(projection.project_angular(pix, 4), whole, rtol=0, atol=1e-14)
 
 
 # ---------------------------------------------------------------- rotation
@@ -328,9 +332,9 @@ def test_rotating_by_whole_columns_about_y_is_exact(rng):
     H, W, k, order = 16, 32, 5, 7
     pix = rng.random((H, W, 3))
     q = axis_angle_to_quat([0, 1, 0], 2 * math.pi * k / W)
-    c = envmap.project_latlong(pix, order)
-    rolled = envmap.project_latlong(np.roll(pix, -k, axis=1), order)
-    np.testing.assert_allclose(rolled, sh.rotate(c, q), rtol=0, atol=1e-13)
+    c = projection.project_latlong(pix, order)
+    rolled = projection.project_latlong(np.roll(pix, -k, axis=1), order)
+    np.testing.assert_allclose(rolled, shrot.rotate(c, q), rtol=0, atol=1e-13)
 
 
 def test_projecting_a_rotated_map_equals_rotating_coefficients():
@@ -345,11 +349,11 @@ def test_projecting_a_rotated_map_equals_rotating_coefficients():
         return np.exp(kappa * (d @ s)) + 0.3 * d[..., 0]
 
     D = maplayout.latlong_directions(H, 2 * H)
-    c = envmap.project_latlong(f(D), order)[:, 0]
-    c_rot_map = envmap.project_latlong(f(quat_rotate(quat_conj(q), D)), order)[:, 0]
+    c = projection.project_latlong(f(D), order)[:, 0]
+    c_rot_map = projection.project_latlong(f(quat_rotate(quat_conj(q), D)), order)[:, 0]
     exact = vmf_exact(s, kappa, order)
     tol = 2 * second_order_tol(exact, order, math.pi / H)
-    assert np.all(np.abs(c_rot_map - sh.rotate(c, q)) <= tol)
+    assert np.all(np.abs(c_rot_map - shrot.rotate(c, q)) <= tol)
     # the test is not vacuous: the rotation moves the coefficients by far more than tol
     assert np.abs(c_rot_map - c).max() > 10 * tol.max()
 
@@ -360,11 +364,11 @@ def test_projecting_a_rotated_map_equals_rotating_coefficients():
 def test_reconstruction_of_a_band_limited_map(tmp_path):
     """Reconstructing exact band-2 coefficients gives the polynomial back to rounding,
     and the written lat-long EXR holds it (float32 rounding)."""
-    from prt import exr
+    from prt.io import exr
 
     c = np.repeat(poly_exact(3)[:, None], 3, axis=1)
     d = maplayout.latlong_directions(8, 16)
-    np.testing.assert_allclose(envmap.reconstruct(c, d)[..., 1], poly(d), atol=1e-12)
+    np.testing.assert_allclose(projection.reconstruct(c, d)[..., 1], poly(d), atol=1e-12)
     envmap.write_reconstruction(tmp_path / "r.exr", c, height=8)
     img = exr.read(tmp_path / "r.exr")
     assert img.header["envmap"] == "ENVMAP_LATLONG"
@@ -377,6 +381,6 @@ def test_project_reconstruct_round_trip_converges(rng):
     order = 4
     c = rng.normal(size=order * order)
     H = 64
-    pix = envmap.reconstruct(c, maplayout.latlong_directions(H, 2 * H))
-    got = envmap.project_latlong(pix, order)[:, 0]
+    pix = projection.reconstruct(c, maplayout.latlong_directions(H, 2 * H))
+    got = projection.project_latlong(pix, order)[:, 0]
     assert np.all(np.abs(got - c) <= second_order_tol(c, order, math.pi / H))

@@ -6,9 +6,13 @@ import numpy as np
 import pytest
 from helpers import random_dirs
 
-from prt import envmap, projection, sh, window, zonal
+from prt import sh
 from prt.errors import PrtError
-from prt.rotation import axis_angle_to_quat
+from prt.geometry import sampling
+from prt.geometry.rotation import axis_angle_to_quat
+from prt.lighting import envmap, projection
+from prt.sh import basis, layout, minimum, window, zonal
+from prt.sh import rotation as shrot
 
 
 def test_window_weights_closed_forms():
@@ -48,9 +52,9 @@ def test_windows_commute_with_rotation(rng):
     c = rng.normal(size=(25, 3))
     q = axis_angle_to_quat([0.3, -1, 2], 1.1)
     for kind, param in (("hann", None), ("lanczos", 3), ("heat", 0.02)):
-        a, _ = window.window(sh.rotate(c, q), kind, param)
+        a, _ = window.window(shrot.rotate(c, q), kind, param)
         b, info = window.window(c, kind, param)
-        np.testing.assert_allclose(a, sh.rotate(b, q), atol=1e-13)
+        np.testing.assert_allclose(a, shrot.rotate(b, q), atol=1e-13)
         assert len(info.weights) == 5
 
 
@@ -65,7 +69,7 @@ def sun_coeffs(order=10):
 def test_heat_window_obeys_the_minimum_principle():
     """min over the sphere of the heat-filtered lighting never decreases with t."""
     c = sun_coeffs()
-    Y = sh.evaluate(window.fibonacci_sphere(8192), 10)
+    Y = sh.evaluate(sampling.spherical_fibonacci(8192), 10)
     mins = [(Y @ window.window(c, "heat", t)[0]).min() for t in (0, 1e-3, 3e-3, 1e-2, 3e-2, 0.1)]
     assert mins[0] < 0
     assert all(b >= a for a, b in zip(mins[:-1], mins[1:], strict=True))
@@ -73,18 +77,19 @@ def test_heat_window_obeys_the_minimum_principle():
 
 def test_auto_window_is_the_weakest_non_negative_one():
     c = sun_coeffs()
-    out, info = envmap.window(c, "auto")
+    out, info = window.window(c, "auto")
     assert info.kind == "auto" and info.param > 0
-    Y = sh.evaluate(window.fibonacci_sphere(max(4096, 64 * 100)), 10)  # the old search set
+    Y = sh.evaluate(sampling.spherical_fibonacci(max(4096, 64 * 100)), 10)
     assert (Y @ out).min() >= 0
     # weaker by more than the search's relative precision (1e-3) -> negative somewhere
+    # (found by the independent search below, not by a fixed point set)
     weaker, _ = window.window(c, "heat", info.param * (1 - 3e-3))
-    assert (Y @ weaker).min() < 0
+    assert oracle_minimum(weaker[:, 0]) < 0
     # already non-negative lighting is left alone
     pos = np.zeros((9, 3))
     pos[0] = 1.0
     pos[3] = 0.1
-    out, info = envmap.window(pos, "auto")
+    out, info = window.window(pos, "auto")
     assert info.param == 0.0 and np.array_equal(out, pos)
     with pytest.raises(PrtError, match="mean is negative"):
         window.window(-pos, "auto")
@@ -96,14 +101,14 @@ def oracle_minimum(c, n=200_000, starts=24):
     lattice), then scipy's Nelder–Mead in (theta, phi) from its lowest distinct points."""
     from scipy.optimize import minimize
 
-    order = sh.order_of(c.shape[0])
-    d = window.fibonacci_sphere(n)
+    order = layout.order_of(c.shape[0])
+    d = sampling.spherical_fibonacci(n)
     f = projection.reconstruct(c, d)  # in row blocks: bounded memory
     y = np.empty(order * order)
 
     def g(x):
         s = math.sin(x[0])
-        sh.eval_into(s * math.cos(x[1]), s * math.sin(x[1]), math.cos(x[0]), order, y)
+        basis.eval_into(s * math.cos(x[1]), s * math.sin(x[1]), math.cos(x[0]), order, y)
         return float(y @ c)
 
     best = f.min()
@@ -135,7 +140,7 @@ def suns(order, rng):
 def test_cube_lattice_covering_radius(rng):
     """Every direction lies within pi / (2 sqrt(2) m) of the (6, m, m) lattice."""
     m = 5
-    lat = window.cube_lattice(m).reshape(-1, 3)
+    lat = minimum.cube_lattice(m).reshape(-1, 3)
     np.testing.assert_allclose(np.linalg.norm(lat, axis=1), 1, rtol=1e-15)
     d = random_dirs(rng, 20000)
     far = np.arccos(np.clip((d @ lat.T).max(axis=1), -1, 1)).max()
@@ -146,8 +151,8 @@ def test_values_kernel_matches_py_func_and_sh(rng):
     pts = random_dirs(rng, 12).reshape(3, 4, 3)
     cc = rng.normal(size=(3, 16))
     a, b = np.empty((3, 4)), np.empty((3, 4))
-    window._values_kernel(pts, cc, 4, a)
-    window._values_kernel.py_func(pts, cc, 4, b)
+    minimum._values_kernel(pts, cc, 4, a)
+    minimum._values_kernel.py_func(pts, cc, 4, b)
     ref = np.einsum("psc,pc->ps", sh.evaluate(pts.reshape(-1, 3), 4).reshape(3, 4, 16), cc)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
     np.testing.assert_allclose(a, ref, rtol=0, atol=1e-13)
@@ -160,15 +165,15 @@ def test_sphere_minimum_matches_an_independent_search(rng, monkeypatch):
     tolerance 1e-10 max|f|; Nelder–Mead (xatol 1e-10) is as good at a non-degenerate
     minimum. The returned direction must carry the returned value."""
     c = suns(8, rng)
-    val, where = window.sphere_minimum(c)
-    scale = np.abs(sh.evaluate(window.fibonacci_sphere(4096), 8) @ c).max()
+    val, where = minimum.sphere_minimum(c)
+    scale = np.abs(sh.evaluate(sampling.spherical_fibonacci(4096), 8) @ c).max()
     for k in range(3):
         ref = oracle_minimum(c[:, k])
         assert ref < 0
         assert abs(val[k] - ref) <= 1e-10 * scale
         assert abs(sh.evaluate(where[k][None], 8)[0] @ c[:, k] - val[k]) <= 1e-13 * scale
-    monkeypatch.setattr(window, "CACHE_BYTES", 8 * 64 * 100)  # lattice basis in blocks
-    np.testing.assert_array_equal(window.sphere_minimum(c)[0], val)
+    monkeypatch.setattr(minimum, "CACHE_BYTES", 8 * 64 * 100)  # lattice basis in blocks
+    np.testing.assert_array_equal(minimum.sphere_minimum(c)[0], val)
 
 
 @pytest.mark.parametrize("order", [5, 10])
@@ -178,7 +183,7 @@ def test_auto_window_is_non_negative_everywhere_and_weakest(order, rng):
     weaker goes negative. Cases: the zonal sun (a ring-shaped, degenerate minimum) and
     three coloured suns (isolated minima, a different t per channel, the largest wins)."""
     for c in (sun_coeffs(order), suns(order, rng)):
-        out, info = envmap.window(c, "auto")
+        out, info = window.window(c, "auto")
         weaker, _ = window.window(c, "heat", info.param * (1 - 3e-3))
         mins = [oracle_minimum(out[:, k], starts=8) for k in range(3)]
         mean = out[0] / (2 * math.sqrt(math.pi))
@@ -194,7 +199,7 @@ def test_irradiance_matches_ramamoorthi_hanrahan(rng):
     c1, c2, c3, c4, c5 = 0.429043, 0.511664, 0.743125, 0.886227, 0.247708
     L = rng.normal(size=9)
     n = random_dirs(rng, 500)
-    E = sh.evaluate(n, 3) @ envmap.irradiance(L)
+    E = sh.evaluate(n, 3) @ window.irradiance(L)
     x, y, z = n.T
     L00, L1m1, L10, L11, L2m2, L2m1, L20, L21, L22 = L
     rh = (c1 * L22 * (x * x - y * y) + c3 * L20 * z * z + c4 * L00 - c5 * L20
@@ -224,13 +229,13 @@ def test_irradiance_by_hemisphere_quadrature(rng):
         d = (s * np.cos(P))[..., None] * u + (s * np.sin(P))[..., None] * v + T[..., None] * n
         w = (wt[:, None] * np.ones(nphi)) * (2 * math.pi / nphi) * T
         ref = np.sum(w * (sh.evaluate(d.reshape(-1, 3), order) @ L).reshape(T.shape))
-        got = sh.evaluate(n[None], order)[0] @ envmap.irradiance(L)
+        got = sh.evaluate(n[None], order)[0] @ window.irradiance(L)
         assert abs(got - ref) < 1e-12 * (1 + abs(ref))
 
 
 def test_constant_radiance_gives_pi_irradiance():
     """White furnace: radiance 1 everywhere -> E = pi, so (rho / pi) E = rho."""
     env = envmap.from_array(np.ones((32, 64, 3)), "latlong")
-    E = envmap.irradiance(envmap.project(env, 4))
+    E = window.irradiance(envmap.project(env, 4))
     e = sh.evaluate(random_dirs(np.random.default_rng(0), 50), 4) @ E
     np.testing.assert_allclose(e, math.pi, rtol=1e-12)

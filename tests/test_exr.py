@@ -9,8 +9,8 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from prt import exr
 from prt.errors import PrtError
+from prt.io import exr
 
 DATA = Path(__file__).parent / "data"
 SHARED = Path("/work/shared/data/envmaps")

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from prt import scene, transfer
+from prt.geometry import rays
+from prt.io import scene
+from prt.settings import TransferSettings
+from prt.transfer import compute as transfer
 
 SCENE = """
 [[object]]
@@ -29,8 +32,8 @@ def _transfer(tmp_path, mode, s, t):
     p = tmp_path / f"s_{s}_{t}.toml"
     p.write_text(SCENE.format(s=s, t=t, ty=0.5 * s, g=4 * s))
     mesh = scene.load(p).build()
-    return transfer.compute(mesh, order=2, mode=mode, samples=16, bounces=1,
-                            seed=0).coeffs.astype(np.float64)
+    return transfer.compute(mesh, TransferSettings(order=2, mode=mode, samples=16, bounces=1,
+                                                   seed=0)).coeffs.astype(np.float64)
 
 
 @pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
@@ -52,8 +55,8 @@ def test_translation_invariance(tmp_path, mode, s, t):
 
 def test_scenes_near_the_origin_are_not_moved():
     P = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.5], [0.3, 0.1, 0.9]])
-    assert np.all(transfer.trace_origin(P) == 0.0)
-    np.testing.assert_allclose(transfer.trace_origin(P + 1e5), 1e5 + 0.5 * (P.min(0) + P.max(0)),
+    assert np.all(rays.trace_origin(P) == 0.0)
+    np.testing.assert_allclose(rays.trace_origin(P + 1e5), 1e5 + 0.5 * (P.min(0) + P.max(0)),
                                rtol=1e-15)
 
 
@@ -61,8 +64,8 @@ def test_render_far_from_the_origin(tmp_path):
     # The visibility buffer had the same float32 problem: at 1e6 the primary rays' origins
     # are quantised to 1/16 unit and 20% of a 32x32 view of a unit ball changed. Traced
     # about the scene's centre, the image equals the one at the origin.
-    from prt import exr
     from prt.cli import main
+    from prt.io import exr
 
     trimesh.creation.icosphere(subdivisions=1, radius=0.5).export(tmp_path / "ball.ply")
     exr.write(tmp_path / "env.exr", np.ones((8, 16, 3), np.float32))
@@ -98,7 +101,7 @@ def test_small_object_in_a_large_scene(tmp_path):
                      f'translate = [{far}, 0.5, 0]\n'
                      '[ground]\nsize = [4, 4]\nresolution = 8\n')
         mesh = scene.load(p).build()
-        T = transfer.compute(mesh, order=2, mode="shadowed", samples=16, seed=0).coeffs
+        T = transfer.compute(mesh, TransferSettings(order=2, mode="shadowed", samples=16, seed=0)).coeffs
         keep = mesh.object_id != mesh.names.index("speck")
         out.append(np.asarray(T, np.float64)[keep])
         ground = mesh.object_id[keep] == mesh.names.index("ground")

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from prt import image
 from prt.errors import PrtError
+from prt.render import image
 
 
 def _flat(value, h=2, w=3):
@@ -110,7 +110,7 @@ def test_png_round_trip_is_atomic(tmp_path, rng):
 
 
 def test_exr_is_linear_and_unscaled(tmp_path, rng):
-    from prt import exr
+    from prt.io import exr
 
     img = (rng.random((4, 6, 3)) * 10).astype(np.float32)
     image.save(tmp_path / "x.exr", img, exposure=3.0, tonemap="aces")  # ignored for EXR

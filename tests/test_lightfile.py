@@ -5,8 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from prt import CONVENTION, lightfile
+from prt import CONVENTION
 from prt.errors import PrtError
+from prt.io import lightfile
+from prt.lighting import light as lighting
+from prt.sh import rotation as shrot
 
 
 def saved(tmp_path, rng, order=4):
@@ -87,17 +90,18 @@ def test_save_validates(tmp_path):
 
 def test_from_envmap_is_project_rotate_window():
     """The shared pipeline equals its parts; a map built from an array has no path/hash."""
-    from prt import envmap, sh, window
-    from prt.rotation import euler_to_quat
+    from prt.geometry.rotation import euler_to_quat
+    from prt.lighting import envmap
+    from prt.sh import window
 
     rng = np.random.default_rng(3)
     env = envmap.from_array(rng.random((8, 16, 3)), "latlong")
     q = euler_to_quat([10, 20, 30])
-    light = lightfile.from_envmap(env, 4, rotation=q, window="lanczos:3")
-    ref, _ = window.window(sh.rotate(envmap.project(env, 4), q), "lanczos", 3.0)
+    light = lighting.from_envmap(env, 4, rotation=q, window="lanczos:3")
+    ref, _ = window.window(shrot.rotate(envmap.project(env, 4), q), "lanczos", 3.0)
     np.testing.assert_allclose(light.coeffs, ref, atol=1e-14)
     assert light.window["kind"] == "lanczos" and light.window["param"] == 3.0
     assert "sha256" not in light.source and light.source["layout"] == "latlong"
-    plain = lightfile.from_envmap(env, 2)
+    plain = lighting.from_envmap(env, 2)
     np.testing.assert_array_equal(plain.rotation, [1, 0, 0, 0])
     np.testing.assert_allclose(plain.coeffs, envmap.project(env, 2), atol=0)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from prt import mesh
 from prt.errors import PrtError
+from prt.geometry import mesh, normals
 
 
 def _unwelded_sphere(subdivisions=2):
@@ -59,33 +59,33 @@ def test_angle_weighted_normals_do_not_depend_on_the_triangulation():
     is split in two; area weighting would give the same only by symmetry of areas, and
     a skewed split breaks it."""
     b = trimesh.creation.box()
-    n = mesh.vertex_normals(b.vertices, b.faces)
+    n = normals.vertex_normals(b.vertices, b.faces)
     np.testing.assert_allclose(n, b.vertices / np.linalg.norm(b.vertices, axis=1)[:, None],
                                atol=1e-12)
     # split one face of a flat square fan unevenly: the centre stays straight up
     v = np.array([[0, 0, 0], [1, 0, 0], [0.1, 1, 0], [-1, 0.2, 0], [0, -1, 0.0]])
     f = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]])
-    np.testing.assert_allclose(mesh.vertex_normals(v, f)[0], [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(normals.vertex_normals(v, f)[0], [0, 0, 1], atol=1e-15)
 
 
 def test_sphere_normals_point_outward_within_tessellation_error():
     s = trimesh.creation.icosphere(3)
-    n = mesh.vertex_normals(s.vertices, s.faces)
+    n = normals.vertex_normals(s.vertices, s.faces)
     r = s.vertices / np.linalg.norm(s.vertices, axis=1)[:, None]
     # the icosphere is symmetric about each vertex up to the 5/6-valence irregularity;
     # the angle between the smooth normal and the radius is < 1 degree at level 3
     assert np.max(np.degrees(np.arccos(np.clip(np.sum(n * r, axis=1), -1, 1)))) < 1.0
     for weighting in ("angle", "area"):
-        nn = mesh.vertex_normals(s.vertices, s.faces, weighting=weighting)
+        nn = normals.vertex_normals(s.vertices, s.faces, weighting=weighting)
         np.testing.assert_allclose(np.linalg.norm(nn, axis=1), 1.0, atol=1e-14)
     with pytest.raises(PrtError, match="weighting"):
-        mesh.vertex_normals(s.vertices, s.faces, weighting="uniform")
+        normals.vertex_normals(s.vertices, s.faces, weighting="uniform")
 
 
 def test_sheet_with_opposite_faces_falls_back_to_a_face_normal():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
     f = np.array([[0, 1, 2], [0, 2, 1]])
-    n = mesh.vertex_normals(v, f)
+    n = normals.vertex_normals(v, f)
     assert np.all(np.isfinite(n))
     np.testing.assert_allclose(np.abs(n[:, 2]), 1.0)
 
@@ -99,7 +99,7 @@ def test_ground_plane_grid():
     area, cr = mesh.face_areas(v, f)
     np.testing.assert_allclose(area.sum(), 8.0)
     assert np.all(cr[:, 1] > 0)  # counter-clockwise seen from +Y: normals up
-    np.testing.assert_allclose(mesh.vertex_normals(v, f), np.tile([0, 1, 0.0], (81, 1)),
+    np.testing.assert_allclose(normals.vertex_normals(v, f), np.tile([0, 1, 0.0], (81, 1)),
                                atol=1e-15)
     for bad in ([[0, 0], [1, 1], 4], [[0, 0, 0], [1, -1], 4], [[0, 0, 0], [1, 1], 0]):
         with pytest.raises(PrtError, match="ground"):
@@ -137,7 +137,7 @@ def test_teapot_like_seams_weld_to_smooth_normals(tmp_path):
     f = np.concatenate([np.stack([i, i + 1, i + n + 2], 1), np.stack([i, i + n + 2, i + n + 1], 1)])
     v2, f2, rep = mesh.clean(v, f)
     assert rep.welded == 2
-    nn = mesh.vertex_normals(v2, f2)
+    nn = normals.vertex_normals(v2, f2)
     radial = np.c_[v2[:, :2], np.zeros(len(v2))]
     np.testing.assert_allclose(nn, radial, atol=1e-12)
 
@@ -181,28 +181,28 @@ def test_crease_normals_keep_hard_edges_hard():
     import trimesh
 
     v, f, _ = mesh.clean(trimesh.creation.box().vertices, trimesh.creation.box().faces)
-    V, F, N, S = mesh.crease_normals(v, f, 60.0)
+    V, F, N, S = normals.crease_normals(v, f, 60.0)
     assert V.shape == (24, 3) and F.shape == f.shape
     np.testing.assert_array_equal(V, v[S])
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     fn /= np.linalg.norm(fn, axis=1, keepdims=True)
     np.testing.assert_allclose(N[F], np.repeat(fn[:, None], 3, axis=1), atol=1e-15)
     # 180 degrees smooths everything: the plain angle-weighted normals, no split
-    V2, F2, N2, S2 = mesh.crease_normals(v, f, 180.0)
+    V2, F2, N2, S2 = normals.crease_normals(v, f, 180.0)
     assert V2.shape == v.shape
-    np.testing.assert_allclose(N2, mesh.vertex_normals(v, f))
+    np.testing.assert_allclose(N2, normals.vertex_normals(v, f))
     # a smooth surface is not split: an icosphere's neighbours differ by ~10 degrees
     s = trimesh.creation.icosphere(3)
-    V3, F3, N3, _ = mesh.crease_normals(s.vertices, s.faces, 60.0)
+    V3, F3, N3, _ = normals.crease_normals(s.vertices, s.faces, 60.0)
     assert V3.shape == s.vertices.shape
-    np.testing.assert_allclose(N3, mesh.vertex_normals(s.vertices, s.faces), atol=1e-15)
+    np.testing.assert_allclose(N3, normals.vertex_normals(s.vertices, s.faces), atol=1e-15)
 
 
 def test_crease_normals_split_along_sharp_edges_only():
     # a tent: two squares meeting at 90 degrees along the ridge x = 0
     v = np.array([[0, 1, 0], [0, 1, 1], [1, 0, 0], [1, 0, 1], [-1, 0, 0], [-1, 0, 1.0]])
     f = np.array([[0, 1, 3], [0, 3, 2], [0, 4, 5], [0, 5, 1]])
-    V, F, N, S = mesh.crease_normals(v, f, 60.0)
+    V, F, N, S = normals.crease_normals(v, f, 60.0)
     assert V.shape == (8, 3)  # both ridge vertices split in two
     assert sorted(S.tolist()) == [0, 0, 1, 1, 2, 3, 4, 5]
     r = np.sqrt(0.5)
@@ -211,12 +211,12 @@ def test_crease_normals_split_along_sharp_edges_only():
     # an open fan of three triangles around the apex 0: flat, nothing is split
     u = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [-0.5, 1, 0], [-1, 0, 0.0]])
     h = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4]])
-    V, F, N, S = mesh.crease_normals(u, h, 60.0)
+    V, F, N, S = normals.crease_normals(u, h, 60.0)
     assert V.shape == u.shape
     np.testing.assert_allclose(N, np.tile([0, 0, 1.0], (5, 1)), atol=1e-15)
     bent = u.copy()
     bent[1] = [1, 0, -3.0]  # fold the first triangle down: edge 0-2 becomes sharp
-    V, F, N, S = mesh.crease_normals(bent, h, 60.0)
+    V, F, N, S = normals.crease_normals(bent, h, 60.0)
     # the fan is open (no edge between triangles 0 and 2), so cutting at 0-2 separates
     # the apex into two groups: {t0} and {t1, t2}
     assert V.shape[0] == u.shape[0] + 2  # apex and vertex 2 each split once
@@ -227,4 +227,4 @@ def test_crease_angle_is_validated():
 
     b = trimesh.creation.box()
     with pytest.raises(PrtError, match="crease_angle"):
-        mesh.crease_normals(b.vertices, b.faces, -1.0)
+        normals.crease_normals(b.vertices, b.faces, -1.0)

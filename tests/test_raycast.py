@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from prt.errors import PrtError
-from prt.raycast import RayScene
+from prt.geometry.raycast import RayScene
 
 # Embree's hit distance is float32 arithmetic on float32 inputs: a few ulps of the
 # coordinates' magnitude (here ~3), i.e. ~1e-6 absolute; 1e-5 leaves a margin.
@@ -98,7 +98,7 @@ def test_bad_input(quad):
 
 
 def test_copy_hits_kernel_matches_python():
-    from prt.raycast import _copy_hits_kernel
+    from prt.geometry.raycast import _copy_hits_kernel
 
     p = np.array([3, -1, 0, -1], np.int32)
     ru = np.array([0.1, 7.0, 0.3, -2.0], np.float32)

@@ -7,11 +7,14 @@ import pytest
 import trimesh
 from PIL import Image
 
-from prt import image, relight, sh, zonal
-from prt.camera import Camera
+from prt import sh
 from prt.errors import PrtError
-from prt.render import Background, Renderer
-from prt.rotation import axis_angle_to_quat, euler_to_quat, quat_equal, quat_mul, slerp
+from prt.geometry.camera import Camera
+from prt.geometry.rotation import axis_angle_to_quat, euler_to_quat, quat_equal, quat_mul, slerp
+from prt.render import image, relight
+from prt.render.background import Background
+from prt.render.renderer import Renderer
+from prt.sh import zonal
 
 
 def _angle(a, b):
@@ -77,7 +80,7 @@ def test_parse_axis(text, axis):
 
 @pytest.mark.parametrize("text", ["w", "0,0,0", "1,2", "nan,0,1"])
 def test_parse_axis_errors(text):
-    with pytest.raises(PrtError, match="--spin"):
+    with pytest.raises(PrtError, match="axis must be x, y, z"):
         relight.parse_axis(text)
 
 

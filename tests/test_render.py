@@ -12,11 +12,14 @@ import pytest
 import trimesh
 from helpers import gauss_sphere
 
-from prt import envmap, sh, zonal
-from prt.camera import Camera
+from prt import sh
 from prt.errors import PrtError
-from prt.render import Background, Renderer, fit_order
-from prt.rotation import axis_angle_to_quat, quat_to_matrix
+from prt.geometry.camera import Camera
+from prt.geometry.rotation import axis_angle_to_quat, quat_to_matrix
+from prt.lighting import envmap
+from prt.render.background import Background
+from prt.render.renderer import Renderer, fit_order
+from prt.sh import zonal
 
 CAM = Camera(origin=(0.0, 0.0, 3.2), target=(0.0, 0.0, 0.0), vfov=45.0, width=64, height=48)
 ALBEDO = np.array([0.8, 0.5, 0.25])
@@ -213,7 +216,7 @@ def test_fit_order():
 
 
 @pytest.mark.parametrize("text, match", [("purple", "background"), ("1,2", "background"),
-                                         ("envmap", "needs an environment map")])
+                                         ("envmap", "envmaps must hold an environment map")])
 def test_background_parse_errors(text, match):
     with pytest.raises(PrtError, match=match):
         Background.parse(text)
@@ -224,7 +227,7 @@ def test_background_parse_errors(text, match):
 def test_renderer_shades_its_packed_transfer_like_the_plain_array(rng, dtype, per_channel):
     """The transfer is packed once at construction (prt.shade.prepare) and every frame's
     vertex radiance equals prt.shade.shade on the plain array bit for bit."""
-    from prt.shade import PackedTransfer, shade
+    from prt.shading.shade import PackedTransfer, shade
 
     v, f, _ = _sphere(2)
     T = _unshadowed(v)
@@ -248,17 +251,15 @@ def test_renderer_rejects_mismatched_inputs():
 
 
 def test_background_kernels_match_py_func(rng):
-    from prt.render import _inverse_rotate_kernel, _sh_background_kernel
+    from prt.render.background import _inverse_rotate_kernel, _sh_background_kernel
 
     Y = rng.standard_normal((7, 9)).astype(np.float32)
     L = rng.standard_normal((9, 3))
-    rows = np.array([6, 0, 2, 3, 8, 9, 1])
-    a, b = np.zeros((10, 3), np.float32), np.zeros((10, 3), np.float32)
-    _sh_background_kernel(Y, L, rows, a)
-    _sh_background_kernel.py_func(Y, L, rows, b)
+    a, b = np.zeros((7, 3), np.float32), np.zeros((7, 3), np.float32)
+    _sh_background_kernel(Y, L, a)
+    _sh_background_kernel.py_func(Y, L, b)
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(a[rows], Y.astype(np.float64) @ L, rtol=1e-5, atol=1e-5)
-    assert np.all(a[[4, 5, 7]] == 0)
+    np.testing.assert_allclose(a, Y.astype(np.float64) @ L, rtol=1e-5, atol=1e-5)
     d = rng.standard_normal((5, 3))
     R = quat_to_matrix(axis_angle_to_quat([1.0, -1.0, 2.0], 0.8))
     c, e = np.empty_like(d), np.empty_like(d)
@@ -270,7 +271,7 @@ def test_background_kernels_match_py_func(rng):
 
 def _spot_map(d, height=64):
     """Lat-long map of radiance 0.05 with a bright cap of 12 degrees about unit d."""
-    from prt.maplayout import latlong_directions
+    from prt.lighting.layout import latlong_directions
 
     dirs = latlong_directions(height, 2 * height)
     pix = np.full((height, 2 * height, 3), 0.05, np.float32)

@@ -31,8 +31,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from prt import exr, image
 from prt.cli import main
+from prt.io import exr
+from prt.render import image
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDENS = ROOT / "tests" / "goldens"

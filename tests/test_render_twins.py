@@ -11,11 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from prt.camera import Camera
 from prt.errors import PrtError
-from prt.raycast import RayScene
-from prt.render import Renderer
-from prt.vbuffer import BACK, VisibilityBuffer, _backface_kernel
+from prt.geometry.camera import Camera
+from prt.geometry.mesh import face_areas
+from prt.geometry.raycast import RayScene
+from prt.geometry.twins import TwinLayer
+from prt.render.renderer import Renderer
+from prt.render.vbuffer import BACK, VisibilityBuffer, _backface_kernel
 
 W, H = 16, 12
 # Straight above and straight below the sheet y = 0; 90 degrees vertical field of view at
@@ -50,8 +52,8 @@ def _sheet(top, bottom, double_sided=True):
 
 
 def _render(cam, positions, faces, coeffs, face_twin, n_traced, spp=4):
-    r = Renderer(cam, positions, faces, coeffs, np.ones(3), spp=spp, face_twin=face_twin,
-                 n_traced_faces=n_traced)
+    twins = None if face_twin is None else TwinLayer(face_twin, n_traced)
+    r = Renderer(cam, positions, faces, coeffs, np.ones(3), spp=spp, twins=twins)
     assert np.all(r.vbuffer.alpha == 1.0)
     return r, r.frame(LIGHT)
 
@@ -112,16 +114,17 @@ def test_single_sided_back_is_black_and_covers_the_background():
     np.testing.assert_array_equal(img, np.float32(0.0))
     # Same with twin arrays that are all -1; and from above the front shows as usual.
     r2 = Renderer(BELOW, positions, faces, coeffs, np.ones(3), spp=4,
-                  face_twin=np.full(2, -1), n_traced_faces=2)
+                  twins=TwinLayer(np.full(2, -1), 2))
     np.testing.assert_array_equal(r2.frame(LIGHT), img)
     r3 = Renderer(ABOVE, positions, faces, coeffs, np.ones(3), spp=4)
     np.testing.assert_array_equal(r3.frame(LIGHT), np.float32(0.75))
 
 
 def test_transfer_without_twin_fields_renders_as_before():
-    # A TransferData-like object lacking face_twin / n_traced_faces (older files).
+    # A TransferData-like object without a twin layer (twins None) and kind.
     class Data:
-        pass
+        twins = None
+        kind = None
 
     d = Data()
     d.positions, d.faces, d.coeffs, _, _ = _sheet(np.full(4, 0.75), np.zeros(4), False)
@@ -141,7 +144,7 @@ def test_twin_kernel_matches_py_func(rng):
     outs = []
     for fn in (_backface_kernel, _backface_kernel.py_func):
         a, b, c = prim.copy(), u.copy(), v.copy()
-        fn(a, b, c, d, positions, faces, face_twin)
+        fn(a, b, c, d, face_areas(positions, faces[:2])[1], face_twin)
         outs.append((a, b, c))
     for x, y in zip(*outs, strict=True):
         np.testing.assert_array_equal(x, y)
@@ -151,7 +154,8 @@ def test_twin_kernel_matches_py_func(rng):
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"face_twin": np.zeros(3, np.int32)}, "face_twin must be an"),
+    ({"face_twin": np.full(3, -1, np.int32), "n_traced_faces": 3},
+     "twin layer has 3 faces, the mesh 4"),
     ({"face_twin": np.array([2, 3, 0, 9])}, "face_twin entries"),
     ({"n_traced_faces": 0}, "n_traced_faces must be in"),
     ({"n_traced_faces": 5}, "n_traced_faces must be in"),
@@ -160,11 +164,12 @@ def test_bad_twin_input(kw, match):
     positions, faces, coeffs, face_twin, n = _sheet(np.zeros(4), np.zeros(4))
     args = {"face_twin": face_twin, "n_traced_faces": n} | kw
     with pytest.raises(PrtError, match=match):
-        Renderer(ABOVE, positions, faces, coeffs, np.ones(3), spp=1, **args)
+        twins = TwinLayer(args["face_twin"], args["n_traced_faces"])
+        Renderer(ABOVE, positions, faces, coeffs, np.ones(3), spp=1, twins=twins)
 
 
 def test_reused_scene_must_hold_only_the_traced_faces():
     positions, faces, coeffs, face_twin, n = _sheet(np.zeros(4), np.zeros(4))
     with pytest.raises(PrtError, match="ray scene has 4 faces"):
         Renderer(ABOVE, positions, faces, coeffs, np.ones(3), spp=1,
-                 scene=RayScene(positions, faces), face_twin=face_twin, n_traced_faces=n)
+                 scene=RayScene(positions, faces), twins=TwinLayer(face_twin, n))

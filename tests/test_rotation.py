@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from helpers import gauss_sphere, random_dirs
 
-from prt import rotation as rot
-from prt import sh, zonal
+from prt import sh
 from prt.errors import PrtError
+from prt.geometry import rotation as rot
+from prt.sh import rotation as shrot
+from prt.sh import zonal
 
 
 def random_quat(rng):
@@ -200,9 +202,9 @@ def test_sh_rotation_equals_reprojection_order10(rng):
     f_rot = sh.evaluate(d @ R, n) @ c  # f(R^-1 w): rows of d @ R are R^T w = R^-1 w
     proj = sh.evaluate(d, n).T @ (w * f_rot)
     np.testing.assert_allclose(sh.rotation_matrix(q, n) @ c, proj, atol=1e-10)
-    np.testing.assert_allclose(sh.rotate(c, q), proj, atol=1e-10)
+    np.testing.assert_allclose(shrot.rotate(c, q), proj, atol=1e-10)
     C3 = rng.normal(size=(n * n, 3))
-    np.testing.assert_allclose(sh.rotate(C3, q), sh.rotation_matrix(q, n) @ C3, atol=1e-12)
+    np.testing.assert_allclose(shrot.rotate(C3, q), sh.rotation_matrix(q, n) @ C3, atol=1e-12)
 
 
 def test_bright_spot_moves_toward_R_d(rng):
@@ -211,7 +213,7 @@ def test_bright_spot_moves_toward_R_d(rng):
     lam = zonal.disc(n, 0.3)
     d = random_dirs(rng, 1)[0]
     q = random_quat(rng)
-    moved = sh.rotate(zonal.directional(lam, d), q)
+    moved = shrot.rotate(zonal.directional(lam, d), q)
     np.testing.assert_allclose(moved, zonal.directional(lam, rot.quat_rotate(q, d)), atol=1e-12)
 
 

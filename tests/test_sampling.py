@@ -9,8 +9,8 @@ import pytest
 from helpers import gauss_sphere
 from scipy import stats
 
-from prt import sampling
 from prt.errors import PrtError
+from prt.geometry import sampling
 
 WARPS = [
     (sampling.square_to_uniform_sphere, sampling.uniform_sphere_to_square,

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from prt import rotation, scene
-from prt.camera import Camera
 from prt.errors import PrtError
+from prt.geometry import rotation
+from prt.geometry.camera import Camera
+from prt.io import scene
+from prt.settings import TransferSettings
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
@@ -65,7 +67,8 @@ def test_full_scene(folder):
     assert sc.lighting.envmap == (folder / "sky.exr").resolve()
     assert sc.lighting.layout is None
     assert rotation.quat_equal(sc.lighting.rotation, rotation.euler_to_quat([0, 90, 0]))
-    assert sc.transfer == scene.TransferSettings(4, "interreflected", 64, 3, None, 7)
+    assert sc.transfer == TransferSettings(order=4, mode="interreflected", samples=64,
+                                           bounces=3, seed=7)
     (obj,) = sc.objects
     assert obj.name == "ball" and obj.double_sided
     np.testing.assert_allclose(obj.albedo, [0.8, 0.5, 0.2])
@@ -91,8 +94,8 @@ def test_full_scene(folder):
     assert m.double_sided.tolist() == [True] * F + [False] * 128 + [True] * F
     assert m.faces.max() == len(m.positions) - 1
     # twins: same positions, albedo and object, negated normals, reversed winding
-    assert m.n_traced_faces == F + 128 and m.face_twin.dtype == np.int32
-    np.testing.assert_array_equal(m.face_twin, np.r_[np.arange(F) + F + 128,
+    assert m.twins.n_traced == F + 128 and m.twins.face_twin.dtype == np.int32
+    np.testing.assert_array_equal(m.twins.face_twin, np.r_[np.arange(F) + F + 128,
                                                      np.full(128, -1), np.arange(F)])
     tw = np.arange(V) + V + 81
     np.testing.assert_array_equal(m.positions[tw], m.positions[:V])
@@ -112,7 +115,7 @@ def test_matrix_equals_trs_and_mirror_keeps_normals_outside(folder):
     np.testing.assert_allclose(mat.objects[0].matrix, M, atol=1e-15)
     mirror = BASE.format(extra="").replace("scale = 2.0", "scale = [-1.0, 1.0, 1.0]")
     m = scene.load(write(folder, mirror, "mirror.toml")).build()
-    front = m.faces[:m.n_traced_faces].max() + 1  # the twin layer faces inwards
+    front = m.faces[:m.twins.n_traced].max() + 1  # the twin layer faces inwards
     c = m.positions[:front] - [1.0, 2.0, 3.0]
     assert np.all(np.sum(m.normals[:front] * c, axis=1) > 0)
     assert np.all(np.sum(m.normals[front:] * c, axis=1) < 0)
@@ -122,7 +125,7 @@ def test_defaults_and_optional_tables(folder):
     p = write(folder, '[[object]]\nmesh = "box.obj"\n')
     sc = scene.load(p)
     assert sc.camera is None and sc.lighting is None and sc.ground is None
-    assert sc.transfer == scene.TransferSettings()
+    assert sc.transfer == TransferSettings()
     assert sc.objects[0].name == "box"
     np.testing.assert_array_equal(sc.objects[0].matrix, np.eye(4))
     m = sc.build()
@@ -160,7 +163,7 @@ def test_hash_covers_scene_and_mesh_bytes(folder):
     (("samples = 64", "samples = -64"), r"\[transfer\].*samples must be a positive integer, "
                                          "got -64"),
     (("mode = \"interreflected\"", "mode = \"glossy\""), "mode must be one of"),
-    (("bounces = 3", "bounces = 3\ntolerance = 0.1"), "bounces or tolerance"),
+    (("bounces = 3", "bounces = 3\ntolerance = 0.1"), "exclude each other"),
     (("scale = 2.0", "scale = 0.0"), "scale must be finite and non-zero"),
     (("scale = 2.0", "scale = [1.0, 1e-20, 1.0]"), "not invertible"),
     (("albedo = [0.8, 0.5, 0.2]", "albedo = [1.8, 0.5, 0.2]"), r"albedo must be in \[0, 1\]"),
@@ -230,7 +233,7 @@ def test_non_uniform_scale_gives_the_ellipsoids_normals(folder):
     text = BASE.format(extra="").replace("scale = 2.0", "scale = [2.0, 1.0, 1.0]")
     text = text.replace("rotate = { axis = [0, 1, 0], degrees = 90 }\n", "")
     m = scene.load(write(folder, text)).build()
-    front = m.faces[:m.n_traced_faces].max() + 1  # the traced layer (twins are negated)
+    front = m.faces[:m.twins.n_traced].max() + 1  # the traced layer (twins are negated)
     p = m.positions[:front] - [1.0, 2.0, 3.0]
     g = p * [0.25, 1.0, 1.0]
     g /= np.linalg.norm(g, axis=1, keepdims=True)

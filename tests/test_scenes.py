@@ -11,8 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prt import exr, maplayout, mesh, rotation
-from prt.camera import Camera
+from prt.geometry import mesh, rotation
+from prt.geometry.camera import Camera
+from prt.io import exr
+from prt.lighting import layout as maplayout
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 SCENE_FILES = sorted(SCENES.glob("*.toml"))
@@ -105,7 +107,7 @@ def test_scene_camera_is_valid(path):
 @pytest.fixture(scope="module")
 def built():
     """Every shipped scene, loaded and built once: {stem: (Scene, SceneMesh)}."""
-    from prt import scene
+    from prt.io import scene
 
     out = {}
     for path in SCENE_FILES:
@@ -137,8 +139,8 @@ def test_camera_sees_every_object(built, stem):
     """Trace a 48x48 visibility buffer from the scene camera: every named object (not the
     ground) covers at least 1% of the frame, and the object is not cut by the frame edge
     (for single-object scenes no object pixel lies on the border)."""
-    from prt.raycast import RayScene
-    from prt.vbuffer import VisibilityBuffer
+    from prt.geometry.raycast import RayScene
+    from prt.render.vbuffer import VisibilityBuffer
 
     sc, m = built[stem]
     cam = sc.camera.resized(48, 48)

@@ -10,6 +10,7 @@ from sh_oracle import real_sh, real_sh_all
 
 from prt import sh
 from prt.errors import PrtError
+from prt.sh import basis, layout
 
 EPS = np.finfo(np.float64).eps
 
@@ -49,7 +50,7 @@ def test_matches_independent_formula(rng, sh_order):
     got = sh.evaluate(d, sh_order)
     # the explicit-sum oracle loses ~l! digits of cancellation; the scale of band l is
     # sqrt((2l+1)/4pi), so compare per band with a tolerance growing like (2l+1)^2 eps
-    l, _ = sh.lm(sh_order)
+    l, _ = layout.lm(sh_order)
     tol = 1e3 * (2 * l + 1) ** 2 * EPS * np.maximum(1.0, np.abs(ref).max(axis=0))
     err = np.abs(got - ref).max(axis=0)
     assert np.all(err <= np.maximum(tol, 1e-11)), err.max()
@@ -71,7 +72,7 @@ def test_matches_scipy_below_l10(rng):
                 ref = math.sqrt(2) * cs * Yc.imag
             else:
                 ref = Yc.real
-            np.testing.assert_allclose(got[:, sh.index(l, m)], ref, atol=1e-13, rtol=0,
+            np.testing.assert_allclose(got[:, layout.index(l, m)], ref, atol=1e-13, rtol=0,
                                        err_msg=f"l={l} m={m}")
 
 
@@ -93,7 +94,7 @@ def test_order_30_stable_and_orthonormal():
     G = (Y * w[:, None]).T @ Y
     assert np.abs(G - np.eye(n * n)).max() < 1e-11
     poles = sh.evaluate(np.array([[0.0, 0, 1], [0, 0, -1]]), n)
-    l, m = sh.lm(n)
+    l, m = layout.lm(n)
     # at the poles only m = 0 survives, with value sqrt((2l+1)/4pi) (+-1)^l
     expect = np.where(m == 0, np.sqrt((2 * l + 1) / (4 * math.pi)), 0.0)
     np.testing.assert_allclose(poles[0], expect, atol=1e-13)
@@ -141,7 +142,7 @@ def test_laplace_beltrami_eigenvalues(rng):
     f_pp = np.tensordot(D2, fp, axes=1) / h**2
     st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
     lap = f_tt + ct / st * f_t + f_pp / st**2
-    l, _ = sh.lm(n)
+    l, _ = layout.lm(n)
     expect = -l * (l + 1) * f0
     # relative to the band's size at these points (a pointwise ratio blows up at zeros)
     scale = np.abs(expect).max(axis=0)
@@ -155,7 +156,7 @@ def test_harmonic_polynomials_cartesian(rng):
     n = 13
     p = random_dirs(rng, 40) * rng.uniform(0.7, 1.3, (40, 1))
     h = 4e-3
-    l, _ = sh.lm(n)
+    l, _ = layout.lm(n)
 
     def F(q):
         r = np.linalg.norm(q, axis=1, keepdims=True)
@@ -172,15 +173,15 @@ def test_harmonic_polynomials_cartesian(rng):
 
 
 def test_layout_helpers():
-    assert sh.n_coeffs(5) == 25
-    l, m = sh.lm(4)
-    assert [sh.index(a, b) for a, b in zip(l, m, strict=True)] == list(range(16))
-    assert sh.index(2, -2) == 4 and sh.index(2, 2) == 8
-    assert sh.order_of(49) == 7
+    assert layout.n_coeffs(5) == 25
+    l, m = layout.lm(4)
+    assert [layout.index(a, b) for a, b in zip(l, m, strict=True)] == list(range(16))
+    assert layout.index(2, -2) == 4 and layout.index(2, 2) == 8
+    assert layout.order_of(49) == 7
     with pytest.raises(PrtError):
-        sh.order_of(10)
+        layout.order_of(10)
     with pytest.raises(PrtError):
-        sh.index(1, 2)
+        layout.index(1, 2)
 
 
 def test_evaluate_float32_and_errors(rng):
@@ -208,14 +209,14 @@ def test_kernel_matches_python(rng):
         for v in d:
             a = np.empty(order * order)
             b = np.empty(order * order)
-            sh.eval_into(v[0], v[1], v[2], order, a)
-            sh.eval_into.py_func(v[0], v[1], v[2], order, b)
+            basis.eval_into(v[0], v[1], v[2], order, a)
+            basis.eval_into.py_func(v[0], v[1], v[2], order, b)
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
-    np.testing.assert_allclose(sh.evaluate(d, 3)[:, sh.index(2, 1)], real_sh(2, 1, d), atol=1e-14)
+    np.testing.assert_allclose(sh.evaluate(d, 3)[:, layout.index(2, 1)], real_sh(2, 1, d), atol=1e-14)
 
 
 def test_serial_and_parallel_paths_agree(rng):
-    d = random_dirs(rng, sh.SERIAL_BELOW + 5)
+    d = random_dirs(rng, basis.SERIAL_BELOW + 5)
     big = sh.evaluate(d, 7)
     small = np.concatenate([sh.evaluate(d[i:i + 100], 7) for i in range(0, len(d), 100)])
     np.testing.assert_array_equal(big, small)

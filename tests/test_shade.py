@@ -5,10 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from prt import sh, zonal
-from prt import shade as S
+from prt import sh
 from prt.errors import PrtError
-from prt.shade import shade
+from prt.kinds import half
+from prt.kinds import vector as S
+from prt.sh import zonal
+from prt.shading import shade as shading
+from prt.shading.shade import shade
 
 
 def _reference(T, L, albedo):
@@ -31,7 +34,7 @@ def test_matches_float64_reference(rng, dtype, per_channel, V, packed):
     T = rng.standard_normal(shape).astype(dtype)
     L = rng.standard_normal((C, 3))
     A = rng.random((V, 3)).astype(np.float32)
-    got = shade(S.prepare(T) if packed else T, L, A)
+    got = shade(shading.prepare(T) if packed else T, L, A)
     ref = _reference(T, L, A)
     # The kernel decodes T exactly and sums in float64; beyond that, the final float32
     # store rounds by at most 2^-24 relative, and each float64 sum (the kernel's and the
@@ -101,18 +104,18 @@ def test_half_decode_is_exact_for_every_bit_pattern():
     bits = np.arange(1 << 16, dtype=np.uint16)
     want = bits.view(np.float16).astype(np.float32).view(np.uint32)
     got = np.empty(1 << 16, np.float32)
-    S._decode_half(bits, got)
+    half.decode_half(bits, got)
     np.testing.assert_array_equal(got.view(np.uint32), want)
     py = np.empty(1 << 16, np.float32)
-    S._decode_half.py_func(bits, py)  # calls the compiled scalar decode from Python
+    half.decode_half.py_func(bits, py)  # calls the compiled scalar decode from Python
     # ... whose float32 result is boxed as a Python float, which quiets signalling NaNs
     # (bit 22): only the compiled path keeps every payload, so compare NaNs as NaNs here.
     nan = np.isnan(bits.view(np.float16))
     np.testing.assert_array_equal(py.view(np.uint32)[~nan], want[~nan])
     assert np.all(np.isnan(py[nan]))
-    assert S._half_to_f32(np.uint16(0x8000)) == 0.0 and math.copysign(
-        1.0, S._half_to_f32(np.uint16(0x8000))) == -1.0
-    assert S._half_to_f32(np.uint16(0x0001)) == 2.0 ** -24  # smallest subnormal
+    assert half.half_to_f32(np.uint16(0x8000)) == 0.0 and math.copysign(
+        1.0, half.half_to_f32(np.uint16(0x8000))) == -1.0
+    assert half.half_to_f32(np.uint16(0x0001)) == 2.0 ** -24  # smallest subnormal
 
 
 def test_white_furnace_unshadowed(rng):
@@ -228,12 +231,12 @@ def test_packed_equals_plain_bit_for_bit(rng, dtype, per_channel, V):
     T = (rng.standard_normal(shape) * 10.0 ** rng.integers(-6, 3, shape)).astype(dtype)
     L = rng.standard_normal((C, 3))
     A = rng.random((V, 3)).astype(np.float32)
-    P = S.prepare(T)
+    P = shading.prepare(T)
     assert P.shape == shape and P.dtype == dtype and P.n_vertices == V and P.n_coeffs == C
-    assert P.channels == (3 if per_channel else 1)
+    assert P.kind.name == ("channel" if per_channel else "scalar")
     nb = -(-V // S.BLOCK)
     assert P.data.shape == ((nb, C, 3, S.BLOCK) if per_channel else (nb, C, S.BLOCK))
-    assert P.nbytes == S.transfer_bytes(P) == nb * S.BLOCK * T.itemsize * T[0].size
+    assert P.nbytes == shading.transfer_bytes(P) == nb * S.BLOCK * T.itemsize * T[0].size
     np.testing.assert_array_equal(P.unpack(), T)
     plain, packed = shade(T, L, A), shade(P, L, A)
     np.testing.assert_array_equal(packed.view(np.uint32), plain.view(np.uint32))
@@ -242,24 +245,24 @@ def test_packed_equals_plain_bit_for_bit(rng, dtype, per_channel, V):
 def test_packed_layout_is_tiled_soa():
     V, C = 70, 4
     T = (np.arange(V)[:, None] * 10 + np.arange(C)).astype(np.float32)  # 10 v + i
-    P = S.prepare(T)
+    P = shading.prepare(T)
     assert P.data[1, 3, 5] == 10 * (S.BLOCK + 5) + 3  # tile 1, coefficient 3, lane 5
     assert np.all(P.data[1, :, V - S.BLOCK:] == 0)  # padding lanes are zero
     T3 = np.stack([T, T + 0.25, T + 0.5], axis=2)
-    assert S.prepare(T3).data[1, 3, 2, 5] == 10 * (S.BLOCK + 5) + 3.5
+    assert shading.prepare(T3).data[1, 3, 2, 5] == 10 * (S.BLOCK + 5) + 3.5
     assert not P.data.flags.writeable
-    assert S.prepare(P) is P
+    assert shading.prepare(P) is P
 
 
 def test_prepare_accepts_any_layout_once(rng):
     T = rng.standard_normal((100, 18)).astype(np.float32)[:, ::2]  # non-contiguous view
     L = rng.standard_normal((9, 3))
-    np.testing.assert_array_equal(shade(S.prepare(T), L, np.ones(3)),
+    np.testing.assert_array_equal(shade(shading.prepare(T), L, np.ones(3)),
                                   shade(np.ascontiguousarray(T), L, np.ones(3)))
     with pytest.raises(PrtError, match="dtype"):
-        S.prepare(np.zeros((4, 9)))
+        shading.prepare(np.zeros((4, 9)))
     with pytest.raises(PrtError, match="light must have shape"):
-        shade(S.prepare(T), np.zeros((4, 3)), np.ones(3))
+        shade(shading.prepare(T), np.zeros((4, 3)), np.ones(3))
 
 
 def _packed_inputs(rng, per_channel, V=70, C=9):
@@ -274,7 +277,7 @@ def _packed_inputs(rng, per_channel, V=70, C=9):
 def test_packed_kernels_match_py_func(rng, per_channel, dtype):
     T, L, A = _packed_inputs(rng, per_channel)
     T[4, 1] = np.inf  # vertex 4: counted (Inf * L, plus Inf - Inf in sums), not raised
-    P = S.prepare(T.astype(dtype)).data
+    P = shading.prepare(T.astype(dtype)).data
     if dtype == np.float16:
         P = P.view(np.uint16)
     name = f"_shade_packed_{'channel' if per_channel else 'scalar'}_" \
@@ -294,11 +297,11 @@ def test_packed_non_finite_is_caught_even_under_zero_light(per_channel, dtype, b
     T = np.ones(shape, dtype)
     T[37, 4] = bad
     with pytest.raises(PrtError, match="1 of 100 vertices"):
-        shade(S.prepare(T), np.zeros((9, 3)), np.ones(3))
+        shade(shading.prepare(T), np.zeros((9, 3)), np.ones(3))
     A = np.ones((100, 3))
     A[99, 1] = bad  # in the last, padded tile
     with pytest.raises(PrtError, match="1 of 100 vertices"):
-        shade(S.prepare(np.ones(shape, dtype)), np.ones((9, 3)), A)
+        shade(shading.prepare(np.ones(shape, dtype)), np.ones((9, 3)), A)
 
 
 def test_packed_white_furnace(rng):
@@ -309,7 +312,7 @@ def test_packed_white_furnace(rng):
     T = zonal.directional(zonal.clamped_cosine(order), n).astype(np.float32)
     L = np.zeros((order * order, 3))
     L[0] = math.sqrt(4 * math.pi)
-    np.testing.assert_allclose(shade(S.prepare(T), L, np.ones(3)), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(shade(shading.prepare(T), L, np.ones(3)), 1.0, rtol=1e-6)
 
 
 @pytest.mark.parametrize("per_channel", [False, True])
@@ -326,7 +329,7 @@ def test_every_finite_half_through_the_parallel_kernels(per_channel):
     T = np.repeat(h[:, None], 3, axis=1)[:, None, :] if per_channel else h[:, None]
     L = np.full((1, 3), math.pi)
     want = np.repeat(h.astype(np.float32)[:, None], 3, axis=1)
-    for X in (T, S.prepare(T)):
+    for X in (T, shading.prepare(T)):
         got = shade(X, L, np.ones(3))
         np.testing.assert_array_equal(got, want)  # -0.0 sums to +0.0 (0.0 + -0.0): equal
         nz = want != 0

@@ -20,9 +20,13 @@ import pytest
 import trimesh
 from helpers import gauss_sphere
 
-from prt import mesh as meshmod
-from prt import sh, transfer
-from prt.scene import SceneMesh, with_twins
+from prt import sh
+from prt.geometry import mesh as meshmod
+from prt.geometry import normals
+from prt.geometry.world import SceneMesh, with_twins
+from prt.settings import TransferSettings
+from prt.transfer import compute as transfer
+from prt.transfer import sampler
 
 SQRT_PI = math.sqrt(math.pi)
 
@@ -34,7 +38,7 @@ def scene_mesh(parts):
     offset = 0
     for k, (v, f, albedo, two) in enumerate(parts):
         P.append(np.asarray(v, float))
-        N.append(meshmod.vertex_normals(v, f))
+        N.append(normals.vertex_normals(v, f))
         F.append(np.asarray(f) + offset)
         A.append(np.broadcast_to(np.asarray(albedo, float), np.shape(v)))
         ids.append(np.full(len(v), k, dtype=np.int32))
@@ -67,21 +71,21 @@ def test_unshadowed_closed_form_matches_quadrature():
     d, w = gauss_sphere(128, 256)
     Y = sh.evaluate(d, 5)
     ref = (np.maximum(normals @ d.T, 0.0) * w) @ Y
-    np.testing.assert_allclose(transfer.unshadowed(normals, 5), ref, atol=3e-4)
+    np.testing.assert_allclose(sampler.unshadowed(normals, 5), ref, atol=3e-4)
     # and the first coefficient is pi y00 for every normal
-    np.testing.assert_allclose(transfer.unshadowed(normals, 5)[:, 0], SQRT_PI / 2, rtol=1e-14)
+    np.testing.assert_allclose(sampler.unshadowed(normals, 5)[:, 0], SQRT_PI / 2, rtol=1e-14)
 
 
 def test_unshadowed_monte_carlo_converges_at_least_like_one_over_sqrt_n(rng):
     normals = rng.normal(size=(200, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     order = 5
-    exact = transfer.unshadowed(normals, order)
+    exact = sampler.unshadowed(normals, order)
     m2 = _cosine_second_moment(normals, order)
     sigma_iid = np.sqrt(np.maximum(math.pi ** 2 * m2 - exact ** 2, 0.0))  # times 1/sqrt(S)
     errs = {}
     for S in (64, 256, 1024):
-        mc = transfer.unshadowed_mc(normals, order, S, seed=5)
+        mc = sampler.unshadowed_mc(normals, order, S, seed=5)
         errs[S] = np.sqrt(np.mean((mc - exact) ** 2))
         # never worse than iid sampling would be, on average over vertices
         assert errs[S] <= np.sqrt(np.mean(sigma_iid ** 2) / S)
@@ -93,8 +97,8 @@ def test_lone_convex_sphere_shadowed_equals_unshadowed():
     s = trimesh.creation.icosphere(3)
     m = scene_mesh([(s.vertices, s.faces, [0.8] * 3, False)])
     S, order = 128, 4
-    res = transfer.compute(m, order=order, mode="shadowed", samples=S, seed=2)
-    exact = transfer.unshadowed(m.normals, order)
+    res = transfer.compute(m, TransferSettings(order=order, mode="shadowed", samples=S, seed=2))
+    exact = sampler.unshadowed(m.normals, order)
     sigma = np.sqrt(np.maximum(math.pi ** 2 * _cosine_second_moment(m.normals, order)
                                - exact ** 2, 0.0) / S)
     err = np.abs(res.coeffs - exact)
@@ -104,7 +108,8 @@ def test_lone_convex_sphere_shadowed_equals_unshadowed():
     np.testing.assert_allclose(res.coeffs, exact, atol=2e-7)
     assert res.rays == len(m.positions) * S
     # with nothing hit, interreflection adds nothing either
-    ir = transfer.compute(m, order=order, mode="interreflected", samples=S, bounces=3, seed=2)
+    ir = transfer.compute(m, TransferSettings(order=order, mode="interreflected", samples=S, bounces=3,
+                                              seed=2))
     np.testing.assert_allclose(ir.coeffs, np.repeat(res.coeffs[:, :, None], 3, axis=2), atol=0)
 
 
@@ -113,7 +118,7 @@ def test_floor_inside_a_closed_box_sees_nothing(mode):
     box = trimesh.creation.box()  # [-0.5, 0.5]^3, outward faces, single-sided
     fv, ff = meshmod.ground_plane([0.0, -0.45, 0.0], [0.6, 0.6], 4)
     m = scene_mesh([(box.vertices, box.faces, [0.9] * 3, False), (fv, ff, [0.9] * 3, False)])
-    res = transfer.compute(m, order=3, mode=mode, samples=64, bounces=2, seed=0)
+    res = transfer.compute(m, TransferSettings(order=3, mode=mode, samples=64, bounces=2, seed=0))
     floor = m.object_id == 1
     # every ray is blocked: T is exactly zero (the free-ray sum over an empty set), and
     # the box's inner sides are the backs of single-sided faces: they reflect nothing
@@ -130,9 +135,9 @@ def test_double_sided_back_faces_reflect_single_sided_do_not():
     out = {}
     for two in (False, True):
         m = scene_mesh([(fv, ff, [0.5] * 3, False), (cv, cf, [0.5] * 3, two)])
-        d = transfer.compute(m, order=2, mode="shadowed", samples=64, seed=0).coeffs
-        ir = transfer.compute(m, order=2, mode="interreflected", samples=64, bounces=1,
-                              seed=0).coeffs
+        d = transfer.compute(m, TransferSettings(order=2, mode="shadowed", samples=64, seed=0)).coeffs
+        ir = transfer.compute(m, TransferSettings(order=2, mode="interreflected", samples=64, bounces=1,
+                                                  seed=0)).coeffs
         out[two] = (d, ir)
     floor = slice(0, len(fv))
     d, ir = out[False]
@@ -156,7 +161,7 @@ def test_sphere_on_a_plane_loses_the_spheres_form_factor():
     inradius = np.min(np.sum(s.vertices[s.faces[:, 0]] * cr, axis=1)
                       / np.linalg.norm(cr, axis=1))
     S = 4096
-    res = transfer.compute(m, order=3, mode="shadowed", samples=S, seed=0)
+    res = transfer.compute(m, TransferSettings(order=3, mode="shadowed", samples=S, seed=0))
     E = res.coeffs[:, 0] * 2 * SQRT_PI
     for r in (0.5, 1.0, 1.5, 2.0, 3.0):
         i = len(sphere) + int(np.argmin(np.linalg.norm(pv - [r, 0, 0], axis=1)))
@@ -200,7 +205,8 @@ def test_integrating_sphere_follows_the_geometric_series():
     sigma = rho * math.sqrt(frac * (1 - frac) / S)
     prev = None
     for b in range(4):
-        res = transfer.compute(m, order=3, mode="interreflected", samples=S, bounces=b, seed=0)
+        res = transfer.compute(m, TransferSettings(order=3, mode="interreflected", samples=S, bounces=b,
+                                                   seed=0))
         assert res.bounces == b and res.coeffs.shape == (len(v), 9, 3)
         L = radiance_const(res.coeffs, rho)[~rim]
         series = rho * frac * sum((rho * (1 - frac)) ** k for k in range(b + 1))
@@ -220,8 +226,8 @@ def test_integrating_sphere_tolerance_mode_reaches_the_limit():
     v, f, frac, rim = _integrating_sphere()
     rho = 0.5
     m = scene_mesh([(v, f, [rho] * 3, False)])
-    res = transfer.compute(m, order=1, mode="interreflected", samples=512, tolerance=1e-4,
-                           seed=0)
+    res = transfer.compute(m, TransferSettings(order=1, mode="interreflected", samples=512, tolerance=1e-4,
+                                               seed=0))
     limit = rho * frac / (1 - rho * (1 - frac))
     # the n-th term is limit * (1 - q) q^n with q = rho (1 - f) = 0.45: about 11 bounces
     assert 8 <= res.bounces <= 16
@@ -237,9 +243,9 @@ def test_tolerance_mode_stops_each_channel_at_its_own_bounce():
     counts must grow with albedo, the largest being the bounces reported."""
     v, f, _, _ = _integrating_sphere()
     m = scene_mesh([(v, f, [0.2, 0.5, 0.8], False)])
-    kw = dict(order=1, mode="interreflected", samples=64, seed=0)
-    res = transfer.compute(m, tolerance=1e-3, **kw)
-    fixed = [transfer.compute(m, bounces=b, **kw).coeffs for b in range(res.bounces + 1)]
+    st = TransferSettings(order=1, mode="interreflected", samples=64, seed=0)
+    res = transfer.compute(m, st.override(tolerance=1e-3))
+    fixed = [transfer.compute(m, st.override(bounces=b)).coeffs for b in range(res.bounces + 1)]
     counts = []
     for c in range(3):
         same = [b for b, x in enumerate(fixed) if np.array_equal(x[..., c], res.coeffs[..., c])]
@@ -258,8 +264,8 @@ def test_energy_no_vertex_brighter_than_the_environment_and_bounces_only_add():
                     (pv, pf, [1.0] * 3, False)])
     prev = None
     for b in range(4):
-        res = transfer.compute(m, order=2, mode="interreflected", samples=128, bounces=b,
-                               seed=1)
+        res = transfer.compute(m, TransferSettings(order=2, mode="interreflected", samples=128, bounces=b,
+                                                   seed=1))
         L = radiance_const(res.coeffs, 1.0)
         assert L.max() <= 1.0 + 1e-6
         if prev is not None:

@@ -2,7 +2,7 @@
 the whole shadowed precompute against raw embreex OCCLUDED, and the whole
 interreflected precompute (2 bounces) against raw embreex INTERSECT, on the same rays.
 
-Both are timed in the same process on the same float32 rays (``transfer.vertex_rays``),
+Both are timed in the same process on the same float32 rays (``plan.vertex_rays``),
 cast in the same chunks on the same number of threads. The precompute's time includes
 everything :func:`prt.transfer.compute` does: building the Embree scene, generating the
 directions, casting, the SH projection and (interreflected) the bounce rows and the
@@ -18,10 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prt import mesh as meshmod
-from prt import transfer
-from prt.raycast import RayScene, default_threads
-from prt.scene import SceneMesh
+from prt.geometry import mesh as meshmod
+from prt.geometry import normals
+from prt.geometry.raycast import RayScene, default_threads
+from prt.geometry.world import SceneMesh
+from prt.settings import TransferSettings
+from prt.transfer import compute as transfer
+from prt.transfer import plan
 
 DATA = Path("/work/shared/data/meshes")
 CASES = [("bunny_lowres.ply", 256), ("bunny_lowres.ply", 4096), ("stanford-bunny.obj", 64),
@@ -31,7 +34,7 @@ CASES = [("bunny_lowres.ply", 256), ("bunny_lowres.ply", 4096), ("stanford-bunny
 def load(name):
     v, f = meshmod.load_mesh(DATA / name)
     v, f, _ = meshmod.clean(v, f)
-    return SceneMesh(v, meshmod.vertex_normals(v, f), f, np.full(v.shape, 0.8, np.float32),
+    return SceneMesh(v, normals.vertex_normals(v, f), f, np.full(v.shape, 0.8, np.float32),
                      np.zeros(len(v), np.int32), np.zeros(len(f), bool))
 
 
@@ -57,9 +60,9 @@ def measure(name, samples, threads=None, repeats=5, mode="shadowed"):
     threads = threads or default_threads()
     mesh = load(name)
     V = mesh.positions.shape[0]
-    transfer.compute(mesh, order=5, mode=mode, samples=4, seed=0)  # compile / load kernels
-    O, D = transfer.vertex_rays(mesh, 0, V, samples, seed=0)
-    per_chunk = transfer.chunk_vertices(V, samples)
+    transfer.compute(mesh, TransferSettings(order=5, mode=mode, samples=4, seed=0))  # compile / load kernels
+    O, D = plan.vertex_rays(mesh, 0, V, samples, seed=0)
+    per_chunk = plan.chunk_vertices(V, samples)
     t = time.perf_counter()
     RayScene(mesh.positions, mesh.faces)
     bvh = time.perf_counter() - t
@@ -67,8 +70,8 @@ def measure(name, samples, threads=None, repeats=5, mode="shadowed"):
     query = "OCCLUDED" if mode == "shadowed" else "INTERSECT"
     for _ in range(repeats):  # interleaved pairs: the machine is shared, load drifts
         raw.append(raw_rate(mesh, O, D, per_chunk * samples, threads, query))
-        res = transfer.compute(mesh, order=5, mode=mode, samples=samples, bounces=2, seed=0,
-                               threads=threads)
+        res = transfer.compute(mesh, TransferSettings(order=5, mode=mode, samples=samples, bounces=2,
+                                                      seed=0), threads=threads)
         full.append(res.rays / res.seconds)
         no_bvh.append(res.rays / (res.seconds - bvh))
     raw, full, no_bvh = np.array(raw), np.array(full), np.array(no_bvh)

@@ -17,10 +17,14 @@ import pytest
 from helpers import gauss_sphere
 from reference_tracer import ReferenceTracer
 
-from prt import mesh as meshmod
-from prt import sh, transfer
-from prt.scene import SceneMesh, with_twins
-from prt.shade import shade
+from prt import sh
+from prt.geometry import mesh as meshmod
+from prt.geometry import normals
+from prt.geometry.world import SceneMesh, with_twins
+from prt.settings import TransferSettings
+from prt.shading.shade import shade
+from prt.transfer import compute as transfer
+from prt.transfer import estimators, plan
 
 K = 0.8
 E_UP = math.pi + K * 2 * math.pi / 3
@@ -44,7 +48,7 @@ def sheets(parts):
     for k, (c, size, res, rho, two) in enumerate(parts):
         v, f = meshmod.ground_plane(c, size, res)
         P.append(v)
-        N.append(meshmod.vertex_normals(v, f))
+        N.append(normals.vertex_normals(v, f))
         F.append(f + off)
         A.append(np.broadcast_to(np.asarray(rho, float), v.shape))
         ids.append(np.full(len(v), k, np.int32))
@@ -73,7 +77,7 @@ def test_lone_sheet_top_and_underside_see_their_own_hemispheres():
     L = light_coeffs(2)
     want = np.r_[np.full(n, E_UP), np.full(n, E_DOWN)]
     for mode in ("unshadowed", "shadowed", "interreflected"):
-        res = transfer.compute(m, order=2, mode=mode, samples=64, bounces=2, seed=1)
+        res = transfer.compute(m, TransferSettings(order=2, mode=mode, samples=64, bounces=2, seed=1))
         np.testing.assert_allclose(irradiance(res.coeffs, L), want, rtol=2e-6)
     # outgoing radiance rho / pi E differs by a factor E_up / E_down = 4.2 between sides
     rad = shade(np.ascontiguousarray(res.coeffs), L, m.albedo)
@@ -99,8 +103,8 @@ def test_twin_gather_remaps_barycentrics():
     mesh = with_twins(SceneMesh(P, Nrm, f, np.full((4, 3), 1.0, np.float32),
                                 np.zeros(4, np.int32), np.array([True])))
     S = 256
-    O, D = transfer.vertex_rays(mesh, 3, 4, S, seed=0)
-    from prt.raycast import RayScene
+    O, D = plan.vertex_rays(mesh, 3, 4, S, seed=0)
+    from prt.geometry.raycast import RayScene
 
     hits = RayScene(mesh.positions, mesh.faces[:1]).intersect(O, D)
     got = hits.prim >= 0
@@ -115,8 +119,8 @@ def test_twin_gather_remaps_barycentrics():
     cols = np.empty(3 * S, np.int32)
     vals = np.empty(3 * S)
     slot = np.full(len(mesh.positions), -1, np.int64)
-    nnz = transfer._hit_rows_kernel(hits.prim, hits.u, hits.v, D, mesh.faces, fn,
-                                    mesh.face_twin.astype(np.int64), S, slot, indptr, cols,
+    nnz = estimators._hit_rows_kernel(hits.prim, hits.u, hits.v, D, mesh.faces, fn,
+                                    mesh.twins.face_twin.astype(np.int64), S, slot, indptr, cols,
                                     vals)
     assert set(cols[:nnz]) <= {4, 5, 6}
     row = vals[:nnz] @ mesh.positions[cols[:nnz]][:, [0, 2]]
@@ -139,9 +143,9 @@ def test_bounce_from_the_underside_matches_the_path_tracer(two_sheets):
     m = two_sheets
     n_floor, n_sheet = 17 * 17, 9 * 9
     order, samples, bounces = 2, 1024, 2
-    res = transfer.compute(m, order=order, mode="interreflected", samples=samples,
-                           bounces=bounces, seed=3)
-    direct = transfer.compute(m, order=order, mode="shadowed", samples=samples, seed=3)
+    res = transfer.compute(m, TransferSettings(order=order, mode="interreflected", samples=samples,
+                                               bounces=bounces, seed=3))
+    direct = transfer.compute(m, TransferSettings(order=order, mode="shadowed", samples=samples, seed=3))
     L = light_coeffs(order)
     rad = shade(np.ascontiguousarray(res.coeffs), L, m.albedo)
     fl = m.positions[:n_floor]
@@ -151,7 +155,7 @@ def test_bounce_from_the_underside_matches_the_path_tracer(two_sheets):
     under = n_floor + n_sheet + np.array([0, 4 * 9 + 4])  # twin vertices: corner, centre
     top = n_floor + 4 * 9 + 4
     probe = np.array(probe + list(under) + [top])
-    Ft = m.faces[:m.n_traced_faces]
+    Ft = m.faces[:m.twins.n_traced]
     tracer = ReferenceTracer(m.positions, Ft, m.albedo[Ft[:, 0]], m.double_sided[:len(Ft)])
     n_ref = 40000
     ref = tracer.radiance(m.positions[probe], m.normals[probe], m.albedo[probe], sky,

@@ -6,9 +6,12 @@ import pytest
 import trimesh
 from test_transfer import scene_mesh
 
-from prt import mesh as meshmod
-from prt import transfer
 from prt.errors import PrtError
+from prt.geometry import mesh as meshmod
+from prt.geometry import rays
+from prt.settings import TransferSettings
+from prt.transfer import bounce, estimators, sampler
+from prt.transfer import compute as transfer
 
 
 @pytest.fixture(scope="module")
@@ -22,12 +25,12 @@ def scene():
 
 @pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
 def test_same_seed_same_bytes_whatever_threads_or_chunks(scene, mode):
-    kw = dict(order=3, mode=mode, samples=32, bounces=2, seed=9)
-    a = transfer.compute(scene, threads=2, **kw).coeffs
-    b = transfer.compute(scene, threads=1, **kw).coeffs
-    c = transfer.compute(scene, threads=2, chunk_rays=32 * 7, **kw).coeffs
+    st = TransferSettings(order=3, mode=mode, samples=32, bounces=2, seed=9)
+    a = transfer.compute(scene, st, threads=2).coeffs
+    b = transfer.compute(scene, st, threads=1).coeffs
+    c = transfer.compute(scene, st, threads=2, chunk_rays=32 * 7).coeffs
     assert a.tobytes() == b.tobytes() == c.tobytes()
-    d = transfer.compute(scene, threads=2, **{**kw, "seed": 10}).coeffs
+    d = transfer.compute(scene, st.override(seed=10), threads=2).coeffs
     assert not np.array_equal(a, d)
     # different seeds differ only by sampling noise
     assert np.max(np.abs(a - d)) < 0.5
@@ -35,8 +38,9 @@ def test_same_seed_same_bytes_whatever_threads_or_chunks(scene, mode):
 
 @pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
 def test_interrupted_run_resumes_to_identical_result(scene, mode, tmp_path):
-    kw = dict(order=3, mode=mode, samples=32, bounces=2, seed=4, chunk_rays=32 * 40)
-    full = transfer.compute(scene, **kw)
+    st = TransferSettings(order=3, mode=mode, samples=32, bounces=2, seed=4)
+    kw = dict(chunk_rays=32 * 40)
+    full = transfer.compute(scene, st, **kw)
     ck = tmp_path / "out.npz.partial"
     calls = []
 
@@ -46,12 +50,12 @@ def test_interrupted_run_resumes_to_identical_result(scene, mode, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        transfer.compute(scene, checkpoint=ck, progress=stop_after_two, **kw)
+        transfer.compute(scene, st, checkpoint=ck, progress=stop_after_two, **kw)
     saved = sorted(ck.glob("chunk_*.npz"))
     saved_vertices = sum(np.load(f)["T"].shape[0] for f in saved)
     assert len(saved) >= 2 and saved_vertices < len(scene.positions)
     done = []
-    res = transfer.compute(scene, checkpoint=ck, resume=True, progress=done.append, **kw)
+    res = transfer.compute(scene, st, checkpoint=ck, resume=True, progress=done.append, **kw)
     assert res.coeffs.tobytes() == full.coeffs.tobytes()
     # finished chunks were not recomputed, and progress still adds up to every ray
     assert res.rays == full.rays - saved_vertices * 32
@@ -61,39 +65,41 @@ def test_interrupted_run_resumes_to_identical_result(scene, mode, tmp_path):
 
 def test_resume_ignores_a_checkpoint_of_another_job(scene, tmp_path):
     ck = tmp_path / "ck"
-    kw = dict(order=2, mode="shadowed", samples=16, seed=1, chunk_rays=16 * 50)
+    st = TransferSettings(order=2, mode="shadowed", samples=16, seed=1)
+    kw = dict(chunk_rays=16 * 50)
     with pytest.raises(KeyboardInterrupt):
-        transfer.compute(scene, checkpoint=ck, progress=lambda n: (_ for _ in ()).throw(
+        transfer.compute(scene, st, checkpoint=ck, progress=lambda n: (_ for _ in ()).throw(
             KeyboardInterrupt), **kw)
-    other = transfer.compute(scene, checkpoint=ck, resume=True, **{**kw, "seed": 2})
-    assert other.coeffs.tobytes() == transfer.compute(scene, **{**kw, "seed": 2}).coeffs.tobytes()
+    st2 = st.override(seed=2)
+    other = transfer.compute(scene, st2, checkpoint=ck, resume=True, **kw)
+    assert other.coeffs.tobytes() == transfer.compute(scene, st2, **kw).coeffs.tobytes()
 
 
 def test_unshadowed_mode_is_the_closed_form(scene):
-    res = transfer.compute(scene, order=4, mode="unshadowed")
+    res = transfer.compute(scene, TransferSettings(order=4, mode="unshadowed"))
     np.testing.assert_array_equal(res.coeffs,
-                                  transfer.unshadowed(scene.normals, 4).astype(np.float32))
+                                  sampler.unshadowed(scene.normals, 4).astype(np.float32))
     assert res.rays == 0 and res.coeffs.dtype == np.float32
 
 
 def test_ray_offsets_scale_with_the_scene():
     P = np.array([[0, 0, 0], [1, 2, 2.0]])
-    np.testing.assert_allclose(transfer.ray_offsets(P), 3e-5)
+    np.testing.assert_allclose(rays.ray_offsets(P), 3e-5)
     far = P + 1e6  # tiny object far from the origin: the float32 floor takes over
-    eps = transfer.ray_offsets(far)
+    eps = rays.ray_offsets(far)
     spacing = np.spacing(np.float32(1e6 + 2))
     assert np.all(eps >= 32 * spacing)
 
 
 def test_kernels_match_their_python_versions(scene):
-    smp = transfer._Sampler(8, 3)
+    smp = sampler.Sampler(8, 3)
     P, N = scene.positions, scene.normals
-    eps = transfer.ray_offsets(P)
+    eps = rays.ray_offsets(P)
     args = (P, N, eps, 3, 7, smp.base, 5)
     outs = [[np.empty((32, 3), np.float32), np.empty((32, 3), np.float32),
              np.empty((4, 3, 3)), np.empty(4, np.int64)] for _ in range(2)]
-    transfer._rays_kernel(*args, *outs[0])
-    transfer._rays_kernel.py_func(*args, *outs[1])
+    sampler._rays_kernel(*args, *outs[0])
+    sampler._rays_kernel.py_func(*args, *outs[1])
     for a, b in zip(*outs, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-7)
     O, D, R, J = outs[0]
@@ -101,8 +107,8 @@ def test_kernels_match_their_python_versions(scene):
     nb = np.ascontiguousarray(N[3:7])
     for control in (True, False):
         o1, o2 = np.empty((4, 9)), np.empty((4, 9))
-        transfer._project_kernel(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4, o1)
-        transfer._project_kernel.py_func(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4,
+        sampler._project_kernel(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4, o1)
+        sampler._project_kernel.py_func(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4,
                                          o2)
         np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-14)
     prim = np.array([-1, 0, 5, 2] * 8, np.int32)
@@ -112,7 +118,7 @@ def test_kernels_match_their_python_versions(scene):
                   P[scene.faces[:, 2]] - P[scene.faces[:, 0]])
     twin = np.full(len(scene.faces), -1, np.int64)  # no twins: back hits gather nothing
     res = []
-    for k in (transfer._hit_rows_kernel, transfer._hit_rows_kernel.py_func):
+    for k in (estimators._hit_rows_kernel, estimators._hit_rows_kernel.py_func):
         ip, c, w = np.empty(5, np.int64), np.empty(96, np.int32), np.empty(96)
         slot = np.full(len(P), -1, np.int64)
         nnz = k(prim, u, v, D, scene.faces, fn, twin, 8, slot, ip, c, w)
@@ -129,8 +135,8 @@ def test_kernels_match_their_python_versions(scene):
     active = np.array([True, False, True])
     ipv = np.r_[ip, np.full(V - 4, ip[-1])]  # rows for 4 vertices: a V x V operator
     outs = []
-    for init, kern in ((transfer._bounce_init_kernel, transfer._bounce_kernel),
-                       (transfer._bounce_init_kernel.py_func, transfer._bounce_kernel.py_func)):
+    for init, kern in ((bounce._bounce_init_kernel, bounce._bounce_kernel),
+                       (bounce._bounce_init_kernel.py_func, bounce._bounce_kernel.py_func)):
         tot, lit, nxt, peak = (np.empty((V, 6)), np.empty((V, 6)), np.empty((V, 6)),
                                np.empty((V, 2, 3)))
         init(T0, rho, tot, lit)
@@ -158,8 +164,10 @@ def test_kernels_match_their_python_versions(scene):
     ({"tolerance": 0.0}, "tolerance"), ({"seed": -1}, "seed"), ({"threads": 0}, "threads"),
 ])
 def test_bad_settings(scene, kw, match):
+    kw = {"samples": 8, **kw}
+    threads = kw.pop("threads", None)
     with pytest.raises(PrtError, match=match):
-        transfer.compute(scene, **{"samples": 8, **kw})
+        transfer.compute(scene, TransferSettings(**kw), threads=threads)
 
 
 def test_bad_mesh_arrays(scene):
@@ -167,8 +175,8 @@ def test_bad_mesh_arrays(scene):
     bad.positions = bad.positions.copy()
     bad.positions[0, 0] = np.nan
     with pytest.raises(PrtError, match="NaN"):
-        transfer.compute(bad, samples=4)
+        transfer.compute(bad, TransferSettings(samples=4))
     bad = scene_mesh([(np.eye(3), np.array([[0, 1, 2]]), [0.5] * 3, False)])
     bad.normals = bad.normals * 2
     with pytest.raises(PrtError, match="unit"):
-        transfer.compute(bad, samples=4)
+        transfer.compute(bad, TransferSettings(samples=4))

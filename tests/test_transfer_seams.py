@@ -11,7 +11,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from prt import transfer
+from prt.geometry import rays
+from prt.settings import TransferSettings
+from prt.transfer import compute as transfer
 
 # A floor z = 0 (x in [0, 1], y in [-1, 1], normal +z) and a wall x = 0 (z in [0, 1],
 # normal +x) sharing the edge x = z = 0, each with its own vertex at the origin (index 1
@@ -28,7 +30,7 @@ def test_seam_vertex_sees_half_its_hemisphere(seed):
     mesh = SimpleNamespace(positions=_P, normals=_N, faces=_F, albedo=np.full((10, 3), 0.5),
                            double_sided=np.zeros(6, bool))
     S = 256
-    T = transfer.compute(mesh, order=1, mode="shadowed", samples=S, seed=seed).coeffs
+    T = transfer.compute(mesh, TransferSettings(order=1, mode="shadowed", samples=S, seed=seed)).coeffs
     vis = np.asarray(T, np.float64)[:, 0] / (np.sqrt(np.pi) / 2)  # cosine-weighted
     # At a point on the seam the other surface blocks exactly the half of the hemisphere
     # behind its plane (dx < 0 for the floor vertex, dz < 0 for the wall's), so the
@@ -39,7 +41,7 @@ def test_seam_vertex_sees_half_its_hemisphere(seed):
 
 
 def test_inward_directions_point_into_the_vertex_faces():
-    t = transfer.inward_directions(_P, _F, _N)
+    t = rays.inward_directions(_P, _F, _N)
     np.testing.assert_allclose(np.linalg.norm(t, axis=1), 1.0, atol=1e-12)  # all on a rim
     np.testing.assert_allclose(np.sum(t * _N, axis=1), 0.0, atol=1e-12)  # tangent
     assert t[1, 0] > 0.5 and t[6, 2] > 0.5  # off the seam, into the floor / up the wall
@@ -51,6 +53,6 @@ def test_no_nudge_inside_a_symmetric_fan():
     P = np.vstack([[0.0, 0.0, 0.0], np.c_[np.cos(ang), np.sin(ang), np.zeros(6)]])
     F = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)])
     N = np.tile([0.0, 0.0, 1.0], (7, 1))
-    t = transfer.inward_directions(P, F, N)
+    t = rays.inward_directions(P, F, N)
     assert np.all(t[0] == 0.0)
     np.testing.assert_allclose(np.linalg.norm(t[1:], axis=1), 1.0, atol=1e-12)

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 import prt
-from prt import transferfile
 from prt.errors import PrtError
+from prt.geometry.twins import TwinLayer
+from prt.io import transferfile
 
 
 def sample(mode="interreflected", order=3, V=10, F=6, **extra):
@@ -30,7 +31,7 @@ def test_round_trip(tmp_path, mode):
     transferfile.save(p, d)
     r = transferfile.load(p, scene_hash="ab" * 32)
     for name in ("coeffs", "positions", "normals", "faces", "albedo", "object_id",
-                 "double_sided", "face_twin"):
+                 "double_sided"):
         a, b = getattr(d, name), getattr(r, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
     assert r.coeffs.dtype == np.float32 and r.positions.dtype == np.float64
@@ -39,24 +40,25 @@ def test_round_trip(tmp_path, mode):
     assert r.convention == prt.CONVENTION and r.prt_version == prt.__version__
     assert r.object_names == ["thing"]
     # no twins given: every face single-sided and traced
-    assert r.face_twin.dtype == np.int32 and np.all(r.face_twin == -1)
-    assert r.n_traced_faces == 6
+    assert r.twins.face_twin.dtype == np.int32 and np.all(r.twins.face_twin == -1)
+    assert r.twins.n_traced == 6
     # self-describing: plain numpy can read every entry without pickles
     with np.load(p, allow_pickle=False) as z:
-        assert str(z["convention"]) == prt.CONVENTION and int(z["format_version"]) == 2
+        assert str(z["convention"]) == prt.CONVENTION and int(z["format_version"]) == 3
+        assert str(z["kind"]) == ("channel" if mode == "interreflected" else "scalar")
 
 
 def test_twins_round_trip_and_are_validated(tmp_path):
     # faces 0, 1 traced (1 double-sided), face 2 the twin of face 1
     tw = np.array([-1, 2, 1])
-    d = sample(F=3, face_twin=tw, n_traced_faces=2)
+    d = sample(F=3, twins=TwinLayer(tw, 2))
     transferfile.save(tmp_path / "t.npz", d)
     r = transferfile.load(tmp_path / "t.npz")
-    np.testing.assert_array_equal(r.face_twin, tw)
-    assert r.n_traced_faces == 2
+    np.testing.assert_array_equal(r.twins.face_twin, tw)
+    assert r.twins.n_traced == 2
     for twin, n in (([-1, 2, 2], 2), ([-1, 2, 1], 3), ([-1, 2], 2), ([-1, 1, -1], 2)):
         with pytest.raises(PrtError, match="face_twin|n_traced_faces"):
-            sample(F=3, face_twin=np.array(twin), n_traced_faces=n)
+            sample(F=3, twins=TwinLayer(np.array(twin), n))
     # a file whose twins do not pair up is refused as corrupt, naming the file
     _rewrite(tmp_path / "t.npz", tmp_path / "bad.npz", face_twin=np.array([0, 2, 1], np.int32))
     with pytest.raises(PrtError, match=r"bad\.npz: corrupt transfer file.*face_twin"):
@@ -73,16 +75,46 @@ def test_same_data_same_bytes_and_float16(tmp_path):
     assert transferfile.load(tmp_path / "h.npz").coeffs.dtype == np.float16
 
 
-def _rewrite(src, dst, **changes):
-    """Copy a transfer file replacing some members (as another prt version would)."""
+def _rewrite(src, dst, drop=(), **changes):
+    """Copy a transfer file replacing (or dropping) members, as another prt version would."""
     with np.load(src, allow_pickle=False) as z:
-        members = {k: z[k] for k in z.files}
+        members = {k: z[k] for k in z.files if k not in drop}
     members.update(changes)
     np.savez(dst, **members)
 
 
+@pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
+def test_version_2_files_load_with_the_kind_of_their_mode(tmp_path, mode):
+    d = sample(mode)
+    transferfile.save(tmp_path / "v3.npz", d)
+    _rewrite(tmp_path / "v3.npz", tmp_path / "v2.npz", drop=("kind",),
+             format_version=np.int64(2))
+    r = transferfile.load(tmp_path / "v2.npz")
+    assert r.format_version == 2
+    assert r.kind == ("channel" if mode == "interreflected" else "scalar")
+    np.testing.assert_array_equal(r.coeffs, d.coeffs)
+    # saving it again writes the current version, kind included
+    transferfile.save(tmp_path / "again.npz", r)
+    with np.load(tmp_path / "again.npz", allow_pickle=False) as z:
+        assert int(z["format_version"]) == transferfile.FORMAT_VERSION == 3
+        assert str(z["kind"]) == r.kind
+
+
+def test_version_3_files_need_their_kind(tmp_path):
+    transferfile.save(tmp_path / "a.npz", sample())
+    _rewrite(tmp_path / "a.npz", tmp_path / "nokind.npz", drop=("kind",))
+    with pytest.raises(PrtError, match="lacks kind"):
+        transferfile.load(tmp_path / "nokind.npz")
+    _rewrite(tmp_path / "a.npz", tmp_path / "other.npz", kind=np.str_("hologram"))
+    with pytest.raises(PrtError, match="unknown transfer kind 'hologram'"):
+        transferfile.load(tmp_path / "other.npz")
+    _rewrite(tmp_path / "a.npz", tmp_path / "wrong.npz", kind=np.str_("scalar"))
+    with pytest.raises(PrtError, match=r"wrong\.npz: corrupt.*expected \(10, 9\).*kind scalar"):
+        transferfile.load(tmp_path / "wrong.npz")
+
+
 @pytest.mark.parametrize(("change", "match"), [
-    ({"format_version": np.int64(99)}, "format version 99.*reads version 2"),
+    ({"format_version": np.int64(99)}, "format version 99.*reads versions 2, 3"),
     ({"format_version": np.int64(1)}, "format version 1.*re-run prt precompute"),
     ({"convention": np.str_("other-convention")}, "convention 'other-convention' differs"),
 ])

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from prt.camera import Camera
 from prt.errors import PrtError
-from prt.raycast import RayScene
-from prt.vbuffer import VisibilityBuffer, _resolve_kernel
+from prt.geometry.camera import Camera
+from prt.geometry.raycast import RayScene
+from prt.render.vbuffer import VisibilityBuffer, _resolve_kernel
 
 # A camera at z = 2 looking down -z with a 90 degree vertical field of view: the plane
 # z = 0 is seen with image coordinates x, y in [-2 W/H, 2 W/H] x [-2, 2] world units
@@ -116,7 +116,7 @@ def test_bad_input():
         vb.resolve(f, vals, background=np.zeros((2, 2, 3)))
     with pytest.raises(PrtError, match="NaN"):
         vb.resolve(f, vals, background=(np.nan, 0, 0))
-    with pytest.raises(PrtError, match="samples per pixel"):
+    with pytest.raises(PrtError, match="spp must be an integer in 1..256"):
         VisibilityBuffer.trace(CAM, RayScene(v, f), spp=0)
     with pytest.raises(PrtError, match="face ids"):
         VisibilityBuffer(np.full((1, 1, 1), 5, np.int32), np.zeros((1, 1, 1), np.float32),

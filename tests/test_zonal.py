@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from helpers import gauss_sphere, random_dirs
 
-from prt import sh, zonal
+from prt import sh
 from prt.errors import PrtError
+from prt.sh import zonal
 
 
 def _quad_eigen(g, l, lo=-1.0, hi=1.0):

@@ -148,8 +148,12 @@ _COMPILE_PROBE = r"""
 import json, sys, time
 import numpy as np
 t0 = time.perf_counter()
-from prt import camera, envmap, sh, shade, transfer
-from prt.render import Renderer
+from prt import sh
+from prt.geometry import camera
+from prt.lighting import envmap
+from prt.shading import shade
+from prt.transfer import compute as transfer
+from prt.render.renderer import Renderer
 from types import SimpleNamespace
 out = {"import": time.perf_counter() - t0}
 
@@ -227,7 +231,7 @@ def _synthetic_map(h, w):
 
 
 def bench_project(rep, quick, repeat):
-    from prt import envmap
+    from prt.lighting import envmap
 
     sizes = [(512, 1024)] if quick else [(512, 1024), (2048, 4096)]
     for h, w in sizes:
@@ -266,19 +270,20 @@ def _bunny(quick):
     """
     from types import SimpleNamespace
 
-    from prt import mesh as prt_mesh
+    from prt.geometry import mesh as prt_mesh
+    from prt.geometry import normals
 
     path = SCENE_BUNNY if quick or not FULL_BUNNY.is_file() else FULL_BUNNY
     v, f = prt_mesh.load_mesh(path)
     v, f, _ = prt_mesh.clean(v, f)
-    m = SimpleNamespace(positions=v, normals=prt_mesh.vertex_normals(v, f), faces=f,
+    m = SimpleNamespace(positions=v, normals=normals.vertex_normals(v, f), faces=f,
                         albedo=np.full(v.shape, 0.8), double_sided=np.zeros(len(f), bool))
     return path, m
 
 
 def bench_precompute(rep, quick, repeat):
-    from prt import transfer
-    from prt.raycast import default_threads
+    from prt.geometry.raycast import default_threads
+    from prt.transfer import compute as transfer
 
     path, bunny = _bunny(quick)
     samples = 64 if quick else 256
@@ -332,7 +337,7 @@ def bench_shade(rep, quick, repeat):
     Packing time (once per load, outside every frame) is reported beside."""
     import numba
 
-    from prt import shade
+    from prt.shading import shade
 
     stream = _StreamRead(numba.get_num_threads())
     C = 25
@@ -367,8 +372,10 @@ def bench_shade(rep, quick, repeat):
 
 def bench_relight(rep, quick, repeat):
     """A relit frame of the bunny: shade + interpolate (Renderer.frame, flat background)."""
-    from prt import camera, image, transfer
-    from prt.render import Renderer
+    from prt.geometry import camera
+    from prt.render import image
+    from prt.render.renderer import Renderer
+    from prt.transfer import compute as transfer
 
     path, bunny = _bunny(quick)
     size = 256 if quick else 512

@@ -27,8 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from prt import envmap, sampling
 from prt.atomic import atomic_path, write_text
+from prt.geometry import sampling
+from prt.lighting import envmap, projection
+from prt.sh import window
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -50,9 +52,9 @@ def errors(env, max_order: int, n_normals: int):
     rad, irr = [], []
     for n in range(1, max_order + 1):
         c = coeffs[: n * n]
-        approx = envmap.reconstruct(c, dirs)
+        approx = projection.reconstruct(c, dirs)
         rad.append(np.sqrt(np.sum(w * (approx - lum) ** 2) / np.sum(w * lum**2)))
-        e = envmap.reconstruct(envmap.irradiance(c), normals)
+        e = projection.reconstruct(window.irradiance(c), normals)
         irr.append(np.sqrt(np.mean((e - e_ref) ** 2) / np.mean(e_ref**2)))
     return np.array(rad), np.array(irr)
 

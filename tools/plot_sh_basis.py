@@ -21,6 +21,7 @@ import numpy as np
 
 from prt import sh
 from prt.atomic import atomic_path
+from prt.sh import layout
 
 POSITIVE = (0.84, 0.35, 0.22)
 NEGATIVE = (0.20, 0.42, 0.75)
@@ -38,7 +39,7 @@ def lobe_surface(l: int, m: int, resolution: int = 64):
     phi = np.linspace(0.0, 2.0 * np.pi, 2 * resolution)
     t, p = np.meshgrid(theta, phi, indexing="ij")
     dirs = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1)
-    values = sh.evaluate(dirs.reshape(-1, 3), l + 1)[:, sh.index(l, m)].reshape(t.shape)
+    values = sh.evaluate(dirs.reshape(-1, 3), l + 1)[:, layout.index(l, m)].reshape(t.shape)
     r = np.abs(values)[..., None] * dirs
     return r[..., 0], r[..., 1], r[..., 2], values >= 0.0
 

@@ -19,7 +19,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import test_render_golden as golden  # noqa: E402
 
-from prt import exr, image  # noqa: E402
+from prt.io import exr  # noqa: E402
+from prt.render import image  # noqa: E402
 
 #: A golden larger than this is refused: goldens must stay small in the repository.
 MAX_BYTES = 200_000

@@ -1,8 +1,11 @@
 """The ``prt`` command line: a thin layer over the library.
 
 Each subcommand lives in its own module in this package and exposes
-``register(subparsers)``, which adds its parser and sets ``func`` (called with the parsed
-arguments, returning an exit code or None). Exit codes: 0 success, 1 failure (a
+``register(subparsers)``, which adds its parser (:func:`prt.cli.options.add_command`) and
+sets ``func`` (called with the parsed arguments, returning an exit code or None).
+Subcommands share options and loaders through :mod:`prt.cli.options` and
+:mod:`prt.cli.view`, never by importing each other. A library
+:class:`prt.errors.ParamError` is reported with the flag of its parameter. Exit codes: 0 success, 1 failure (a
 :class:`prt.errors.PrtError`, printed as one line without a traceback), 2 usage errors
 (argparse), 130 on Ctrl-C.
 """
@@ -13,7 +16,8 @@ import logging
 import sys
 
 from prt import __version__
-from prt.errors import PrtError
+from prt.cli.options import Formatter, flag_of
+from prt.errors import ParamError, PrtError
 
 #: Subcommand modules, in the order ``prt --help`` lists them (pipeline order).
 COMMANDS = ("precompute", "light", "render", "relight", "demo")
@@ -21,42 +25,9 @@ COMMANDS = ("precompute", "light", "render", "relight", "demo")
 log = logging.getLogger("prt")
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter):
-    """Keep hand-written examples in epilogs; show defaults that say something.
-
-    Unlike argparse's ArgumentDefaultsHelpFormatter, options whose default is None or
-    False (optional values, plain flags) get no "(default: None)" noise.
-    """
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        default = action.default
-        if ("%(default)" in text or default in (None, False, argparse.SUPPRESS)
-                or action.option_strings == [] and action.nargs in ("?", "*")):
-            return text
-        return f"{text} (default: %(default)s)"
-
-
-def common_parent() -> argparse.ArgumentParser:
-    """Flags every subcommand accepts: ``-q/--quiet`` and ``-v/--verbose``."""
-    p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("output")
-    g.add_argument("-q", "--quiet", action="store_true", help="print errors and warnings only")
-    g.add_argument("-v", "--verbose", action="store_true", help="print debugging detail")
-    return p
-
-
-def add_command(subparsers, name, help, description, examples):
-    """Create a subcommand parser with the shared flags, formatter and an examples epilog."""
-    return subparsers.add_parser(
-        name, help=help, description=description, parents=[common_parent()],
-        formatter_class=_Formatter, epilog="examples:\n" + "\n".join(f"  {e}" for e in examples),
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="prt", formatter_class=_Formatter,
+        prog="prt", formatter_class=Formatter,
         description="Spherical-harmonics precomputed radiance transfer.",
         epilog="examples:\n  prt demo\n  prt precompute scenes/bunny.toml -o out/bunny.npz\n"
                "  prt light scenes/envmaps/grace.exr --order 5 -o out/grace.json\n"
@@ -98,6 +69,10 @@ def main(argv=None) -> int:
     _configure_logging(args)
     try:
         code = args.func(args)
+    except ParamError as exc:  # the library names the parameter; say the flag
+        flag = flag_of(getattr(args, "parser", None), exc.param)
+        print(f"prt: error: {exc.renamed(flag) if flag else exc}", file=sys.stderr)
+        return 1
     except PrtError as exc:
         print(f"prt: error: {exc}", file=sys.stderr)
         return 1

@@ -6,10 +6,10 @@
    transfer settings, so a second run reuses them; a stale or corrupt cache file is
    recomputed.
 3. Project the scene's environment map to SH once and render the three modes from the
-   scene camera (``prt.render.Renderer``), with one exposure for all three so they compare
+   scene camera (``prt.render.renderer.Renderer``), with one exposure for all three so they compare
    honestly: linear EXR and display PNG each, plus a labelled comparison sheet.
 4. Spin the lighting once around +Y and render a short relighting animation
-   (``prt.relight.animate``: SH rotation matrices, no re-projection): PNG frames and a GIF.
+   (``prt.render.relight.animate``: SH rotation matrices, no re-projection): PNG frames and a GIF.
 
 Everything goes through the library's public functions, exactly as a user script would.
 """
@@ -21,16 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from prt.cli import add_command
+from prt.cli.options import add_command
 from prt.errors import PrtError
+from prt.settings import MAX_FPS, MAX_SPP, MODES, nonneg_int, positive_float, positive_int
 
 log = logging.getLogger("prt")
 
 #: Shipped scenes, beside the package in a source checkout (``make demo`` runs from one).
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
-MODES = ("unshadowed", "shadowed", "interreflected")
-LABELS = {"unshadowed": "unshadowed", "shadowed": "shadowed",
-          "interreflected": "interreflected"}
+
+#: Frames of the demo's relighting animation, at most (0: none).
+DEMO_MAX_FRAMES = 10000
 
 #: Auto exposure puts this percentile of the covered pixels' luminance (unshadowed) at 0.7
 #: of display white: bright enough to read, with headroom for the brighter interreflected panel.
@@ -84,27 +85,28 @@ def default_scene() -> Path:
     return path
 
 
-def cache_path(cache_dir: Path, scene_hash: str, mode: str, order: int, samples: int,
-               bounces: int, tolerance, seed: int) -> Path:
-    """Cache file of one transfer: the scene hash plus every setting that changes it."""
-    if mode == "unshadowed":
+def cache_path(cache_dir: Path, scene_hash: str, st) -> Path:
+    """Cache file of one transfer: the scene hash plus every setting of ``st``
+    (:class:`prt.settings.TransferSettings`) that changes it."""
+    if st.mode == "unshadowed":
         key = "exact"  # closed form: samples, bounces and seed do not enter
     else:
-        key = f"s{samples}-seed{seed}"
-        if mode == "interreflected":
-            key += f"-b{bounces}" if tolerance is None else f"-tol{tolerance:g}"
-    return cache_dir / f"{scene_hash[:16]}-{mode}-o{order}-{key}.npz"
+        key = f"s{st.samples}-seed{st.seed}"
+        if st.mode == "interreflected":
+            key += f"-b{st.bounces}" if st.tolerance is None else f"-tol{st.tolerance:g}"
+    return cache_dir / f"{scene_hash[:16]}-{st.mode}-o{st.order}-{key}.npz"
 
 
-def cached_transfer(sc, mesh_fn, mode, settings, cache_dir, threads):
-    """Load the transfer of ``mode`` from the cache, or compute and cache it.
+def cached_transfer(sc, mesh_fn, st, cache_dir, threads):
+    """Load the transfer of settings ``st`` from the cache, or compute and cache it.
 
     Returns (TransferData, seconds spent computing or None when it came from the cache).
     """
-    from prt import transfer, transferfile
+    from prt.io import transferfile
+    from prt.transfer.compute import compute
 
-    order, samples, bounces, tolerance, seed = settings
-    path = cache_path(cache_dir, sc.hash, mode, order, samples, bounces, tolerance, seed)
+    mode = st.mode
+    path = cache_path(cache_dir, sc.hash, st)
     if path.is_file():
         try:
             data = transferfile.load(path, scene_hash=sc.hash)
@@ -113,10 +115,8 @@ def cached_transfer(sc, mesh_fn, mode, settings, cache_dir, threads):
         except PrtError as exc:  # stale or damaged: recompute rather than fail
             log.warning("ignoring cache file (%s); recomputing", exc)
     mesh = mesh_fn()
-    log.info("%s transfer: %d vertices, order %d%s ...", mode, mesh.positions.shape[0], order,
-             "" if mode == "unshadowed" else f", {samples} rays per vertex")
-    res = transfer.compute(mesh, order=order, mode=mode, samples=samples, bounces=bounces,
-                           tolerance=tolerance, seed=seed, threads=threads)
+    log.info("%s transfer: %d vertices, %s ...", mode, mesh.positions.shape[0], st.describe())
+    res = compute(mesh, st, threads=threads)
     data = transferfile.TransferData.from_result(mesh, res, sc.hash)
     transferfile.save(path, data)
     rate = f", {res.rays / res.seconds / 1e6:.2f} M rays/s" if res.rays else ""
@@ -178,18 +178,11 @@ def comparison_sheet(pictures, labels, footer):
 
 
 def _check_args(args):
-    if args.samples is not None and args.samples < 1:
-        raise PrtError(f"--samples must be >= 1, got {args.samples}")
-    if args.bounces is not None and args.bounces < 0:
-        raise PrtError(f"--bounces must be >= 0, got {args.bounces}")
-    if not 1 <= args.spp <= 256:
-        raise PrtError(f"--spp must be in 1..256, got {args.spp}")
-    if not 0 <= args.frames <= 10000:
-        raise PrtError(f"--frames must be in 0..10000, got {args.frames}")
-    if not (0 < args.fps <= 100):
-        raise PrtError(f"--fps must be in (0, 100], got {args.fps}")
-    if args.threads is not None and args.threads < 1:
-        raise PrtError(f"--threads must be >= 1, got {args.threads}")
+    positive_int(args.spp, "spp", MAX_SPP)
+    nonneg_int(args.frames, "frames", DEMO_MAX_FRAMES)
+    positive_float(args.fps, "fps", MAX_FPS)
+    if args.threads is not None:
+        positive_int(args.threads, "threads")
     if str(args.exposure).strip().lower() == "auto":
         return None
     try:
@@ -202,10 +195,12 @@ def _check_args(args):
 
 
 def run(args):
-    from prt import envmap, image, relight
-    from prt import scene as scenemod
-    from prt.cli.render import parse_size
-    from prt.render import Background, Renderer
+    from prt.cli.view import parse_size
+    from prt.io import scene as scenemod
+    from prt.lighting import envmap
+    from prt.render import image, relight
+    from prt.render.background import Background
+    from prt.render.renderer import Renderer
 
     t_start = time.perf_counter()
     exposure = _check_args(args)
@@ -213,12 +208,8 @@ def run(args):
     if sc.camera is None or sc.lighting is None:
         raise PrtError(f"{sc.path}: the demo needs a [camera] and a [lighting] table")
     camera = sc.camera if args.size is None else sc.camera.resized(*parse_size(args.size))
-    st = sc.transfer
-    samples = st.samples if args.samples is None else args.samples
-    bounces, tolerance = st.bounces, st.tolerance
-    if args.bounces is not None:
-        bounces, tolerance = args.bounces, None
-    settings = (st.order, samples, bounces, tolerance, st.seed)
+    base = sc.transfer.override(samples=args.samples, bounces=args.bounces)
+    st, samples = base, base.samples
     root = Path(args.output)
     if root.exists() and not root.is_dir():
         raise PrtError(f"-o {str(root)!r} exists and is not a folder")
@@ -234,8 +225,8 @@ def run(args):
 
     transfers, computed = {}, {}
     for mode in MODES:
-        transfers[mode], computed[mode] = cached_transfer(sc, mesh_fn, mode, settings,
-                                                          cache_dir, args.threads)
+        transfers[mode], computed[mode] = cached_transfer(
+            sc, mesh_fn, base.override(mode=mode), cache_dir, args.threads)
     t_pre = time.perf_counter()
 
     # 3. Lighting once; one visibility buffer's worth of rays per mode (shared Embree scene).
@@ -258,7 +249,7 @@ def run(args):
         pictures.append(image.to_display(images[mode], exposure))
         image.write_png(out_dir / f"{mode}.png", pictures[-1])
     inter = transfers["interreflected"]
-    labels = [LABELS["unshadowed"], LABELS["shadowed"],
+    labels = ["unshadowed", "shadowed",
               f"interreflected ({inter.bounces} bounce{'s' if inter.bounces != 1 else ''})"]
     footer = (f"{sc.path.name}: {first.positions.shape[0]} vertices, order {st.order}, "
               f"{samples} rays/vertex, {Path(sc.lighting.envmap).name}, "

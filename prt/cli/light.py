@@ -1,7 +1,7 @@
 """``prt light``: project an HDR environment map to SH lighting coefficients (a JSON file).
 
 Pipeline: load (EXR/HDR, layout guessed or given) -> exact SH projection -> optional
-rotation in SH space -> optional window -> light JSON (prt.lightfile); optionally a
+rotation in SH space -> optional window -> light JSON (prt.io.lightfile); optionally a
 lat-long EXR of the reconstruction and a side-by-side preview PNG (original | SH).
 """
 
@@ -11,11 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
-from prt import envmap, image, lightfile, sh
-from prt import window as windows
-from prt.cli import add_command
+from prt.cli.options import add_command
 from prt.errors import PrtError
-from prt.maplayout import LAYOUTS, latlong_directions
+from prt.io import lightfile
+from prt.lighting import envmap, projection
+from prt.lighting import light as lighting
+from prt.lighting.layout import latlong_directions
+from prt.render import image
+from prt.settings import LAYOUTS
+from prt.sh import window as windows
+from prt.sh.layout import MAX_ORDER, check_order
 
 log = logging.getLogger("prt")
 
@@ -35,7 +40,7 @@ def register(subparsers):
         ])
     p.add_argument("map", metavar="MAP", help="environment map (.exr or .hdr)")
     p.add_argument("--order", type=int, default=5,
-                   help=f"SH order n (bands 0..n-1, n*n coefficients), 1..{sh.MAX_ORDER}")
+                   help=f"SH order n (bands 0..n-1, n*n coefficients), 1..{MAX_ORDER}")
     p.add_argument("--layout", choices=LAYOUTS, default=None,
                    help="map layout (default: EXR envmap attribute, else 2:1 lat-long, "
                         "1:1 angular)")
@@ -62,11 +67,11 @@ def register(subparsers):
 
 
 def run(args):
-    order = sh.check_order(args.order, "--order")
+    order = check_order(args.order, "--order")
     kind, param = windows.parse(args.window)
     q = None
     if args.rotate is not None:
-        from prt.rotation import parse
+        from prt.geometry.rotation import parse
 
         q = parse(args.rotate)
     if args.preview_width < 8 or args.preview_width > 8192:
@@ -78,7 +83,7 @@ def run(args):
             raise PrtError(f"{flag} {path!r}: the file name must end in {suffix} (it is "
                            f"written as {suffix[1:].upper()})")
     env = envmap.load(args.map, layout=args.layout, clamp=args.clamp, part=args.part)
-    light = lightfile.from_envmap(env, order, rotation=q, window=(kind, param))
+    light = lighting.from_envmap(env, order, rotation=q, window=(kind, param))
     coeffs = light.coeffs
     # the side outputs first: if one of them cannot be written, no light file claims success
     if args.reconstruction:
@@ -121,13 +126,13 @@ def preview_images(env, coeffs, rotation, width):
     """Lat-long (width/2, width, 3) float images of the (rotated) map and its reconstruction."""
     D = latlong_directions(width // 2, width)
     return (envmap.lookup(env, D, rotation=rotation).astype(np.float64),
-            envmap.reconstruct(coeffs, D))
+            projection.reconstruct(coeffs, D))
 
 
 def preview_array(env, coeffs, rotation, width):
     """Side-by-side 8-bit image (width/2, 2 width + gap, 3): original | reconstruction,
     one auto exposure for both (the map's mean luminance maps to 1/2 before the
-    Reinhard curve), encoded by :func:`prt.image.to_display`."""
+    Reinhard curve), encoded by :func:`prt.render.image.to_display`."""
     original, recon = preview_images(env, coeffs, rotation, width)
     mean = float(np.mean(original @ np.array([0.2126, 0.7152, 0.0722])))
     stops = math.log2(0.5 / mean) if mean > 0 else 0.0

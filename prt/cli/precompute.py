@@ -1,8 +1,8 @@
 """``prt precompute``: a scene file in, a transfer file out.
 
-Loads the scene (:mod:`prt.scene`), builds the welded world mesh, computes the transfer
-(:mod:`prt.transfer`) with a progress bar (ETA, rays/s) and writes the versioned
-``.npz`` (:mod:`prt.transferfile`). Chunks are checkpointed in ``OUT.partial/``; after a
+Loads the scene (:mod:`prt.io.scene`), builds the welded world mesh, computes the transfer
+(:func:`prt.transfer.compute.compute`) with a progress bar (ETA, rays/s) and writes the versioned
+``.npz`` (:mod:`prt.io.transferfile`). Chunks are checkpointed in ``OUT.partial/``; after a
 Ctrl-C or a kill, ``--resume`` continues without recomputing finished chunks and writes
 the same bytes an uninterrupted run would.
 """
@@ -10,11 +10,13 @@ the same bytes an uninterrupted run would.
 import logging
 from pathlib import Path
 
-from prt import scene as scenemod
-from prt import transfer, transferfile
-from prt.cli import add_command
+from prt.cli.options import add_command
 from prt.errors import PrtError
-from prt.transfer import MODES
+from prt.io import scene as scenemod
+from prt.io import transferfile
+from prt.settings import MODES
+from prt.transfer.compute import compute
+from prt.transfer.executor import ThreadExecutor
 
 log = logging.getLogger("prt")
 
@@ -56,39 +58,25 @@ def run(args):
     from tqdm import tqdm
 
     sc = scenemod.load(args.scene)
-    st = sc.transfer
-    order = st.order if args.order is None else args.order
-    mode = st.mode if args.mode is None else args.mode
-    samples = st.samples if args.samples is None else args.samples
-    bounces, tolerance = st.bounces, st.tolerance
-    if args.bounces is not None:
-        bounces, tolerance = args.bounces, None
-    if args.tolerance is not None:
-        tolerance = args.tolerance
-    seed = st.seed if args.seed is None else args.seed
-    transfer.check_settings(order, mode, samples, bounces, tolerance, seed)
-    if args.threads is not None and args.threads < 1:
-        raise PrtError(f"--threads must be >= 1, got {args.threads}")
+    # the flags override the scene's [transfer] table (a flag's ParamError names the flag)
+    st = sc.transfer.override(order=args.order, mode=args.mode, samples=args.samples,
+                              bounces=args.bounces, tolerance=args.tolerance, seed=args.seed)
+    executor = ThreadExecutor(args.threads)
     out = Path(args.output)
     if out.is_dir():
         raise PrtError(f"output {str(out)!r} is a folder; give a file name such as out.npz")
 
     mesh = sc.build()
     V = mesh.positions.shape[0]
-    log.info("%s: %d vertices, %d faces; %s, order %d, %d samples%s", sc.path, V,
-             mesh.faces.shape[0], mode, order, samples,
-             "" if mode != "interreflected" else
-             (f", {bounces} bounces" if tolerance is None else f", tolerance {tolerance}"))
-    total = 0 if mode == "unshadowed" else V * samples
+    log.info("%s: %d vertices, %d faces; %s", sc.path, V, mesh.faces.shape[0], st.describe())
+    total = 0 if st.mode == "unshadowed" else V * st.samples
     quiet = getattr(args, "quiet", False)
     bar = tqdm(total=total, unit=" rays", unit_scale=True, dynamic_ncols=True,
                disable=quiet or total == 0, desc="precompute", smoothing=0.1)
     ckpt = checkpoint_folder(out)
     try:
-        res = transfer.compute(mesh, order=order, mode=mode, samples=samples,
-                               bounces=bounces, tolerance=tolerance, seed=seed,
-                               threads=args.threads, checkpoint=ckpt, resume=args.resume,
-                               progress=bar.update)
+        res = compute(mesh, st, executor=executor, checkpoint=ckpt, resume=args.resume,
+                      progress=bar.update)
     except KeyboardInterrupt:
         bar.close()
         log.warning("finished chunks are kept in %s; run again with --resume to continue",

@@ -10,15 +10,8 @@ import logging
 
 import numpy as np
 
-from prt.cli import add_command
-from prt.cli.render import (
-    add_view_options,
-    background_of,
-    envmap_paths,
-    lighting_rotation,
-    load_view,
-    project_lights,
-)
+from prt.cli import view
+from prt.cli.options import add_command
 from prt.errors import PrtError
 
 log = logging.getLogger("prt")
@@ -36,7 +29,7 @@ def register(subparsers):
                   "--frames 120 --spin y -o out/frames/",
                   "prt relight scenes/bunny.toml -t out/bunny.npz --envmap a.exr b.exr "
                   "--frames 60 --keys euler:0,0,0 euler:0,90,0 euler:30,180,0 -o out/fade/"])
-    add_view_options(p)
+    view.add_view_options(p)
     p.add_argument("--envmap", nargs="+", metavar="MAP", default=None,
                    help="one or more environment maps, cross-faded in order; default: the "
                         "scene's")
@@ -51,12 +44,14 @@ def register(subparsers):
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the GIF")
     p.add_argument("--no-gif", action="store_true", help="write the PNG frames only")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, param_flags={"axis": "--spin", "envmaps": "--envmap"})
     return p
 
 
 def run(args):
-    from prt import envmap, relight, rotation
+    from prt.geometry import rotation
+    from prt.lighting import envmap
+    from prt.render import relight
 
     if args.frames < 1 or args.frames > 100000:
         raise PrtError(f"--frames must be in 1..100000, got {args.frames}")
@@ -68,12 +63,12 @@ def run(args):
     else:
         orientations = relight.spin_orientations(relight.parse_axis(args.spin or "y"),
                                                  args.frames, args.turns)
-    sc, camera, data, renderer = load_view(args)
-    base = lighting_rotation(args, sc)
-    paths, layout = envmap_paths(args, sc)
+    sc, camera, data, renderer = view.load_view(args)
+    base = view.lighting_rotation(args, sc)
+    paths, layout = view.envmap_paths(args, sc)
     maps = [envmap.load(p, layout=layout) for p in paths]
-    bg = background_of(args, maps)
-    lights = project_lights(args, maps, data.order)
+    bg = view.background_of(args, maps)
+    lights = view.project_lights(args, maps, data.order)
     weights = relight.crossfade_weights(len(maps), args.frames)
     anim = relight.animate(renderer, lights, orientations, weights, args.output,
                            background=bg, exposure=args.exposure, tonemap=args.tonemap,

@@ -1,92 +1,19 @@
-"""Per-band (zonal) filters of SH lighting: windows against ringing, and irradiance.
+"""The minimum of a band-limited function on the sphere, sum_i c_i y_i(w), per channel.
 
-Every filter here multiplies band l of the coefficients by one number w_l, i.e. convolves
-the lighting with a zonal kernel (Funk–Hecke), so it commutes with SH rotations.
-
-Windows, for order n (bands l = 0 .. n-1) and a width W (default n), w_l = 0 for l >= W:
-
-* ``hann``:    w_l = (1 + cos(pi l / W)) / 2
-* ``lanczos``: w_l = sinc(l / W) = sin(pi l / W) / (pi l / W)
-* ``heat``:    w_l = exp(-t l (l + 1)), heat flow for time t on the unit sphere (the
-  Laplace–Beltrami eigenvalues are -l (l + 1)).
-* ``auto``:    the smallest heat time t whose reconstruction is non-negative on the whole
-  sphere: its minimum is searched on a lattice of spacing (pi / n) / 8 and refined by Newton
-  steps (:func:`sphere_minimum`), then confirmed on a lattice twice as dense. Bisection
-  is sound because heat flow obeys the minimum principle: the minimum of the filtered
-  function never decreases as t grows, and for t -> infinity only the (non-negative) mean
-  remains.
-
-Irradiance: E_lm = A_l L_lm with the clamped-cosine eigenvalues A_l of prt.zonal
-(Ramamoorthi & Hanrahan 2001). References: Sloan, "Stupid Spherical Harmonics Tricks"
-(GDC 2008) for the windows.
+A function of SH order n (degree n - 1) varies on the angular scale ~pi / n, so its
+minimum is found by evaluating it on a lattice a fraction of that apart (a point in every
+basin) and refining the lowest lattice points by Newton steps in the tangent plane with a
+trust radius. The auto window (:func:`prt.sh.window.auto_heat`) uses it to find the
+smallest heat window that keeps lighting non-negative.
 """
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from prt import sh, zonal
 from prt._jit import jit
-from prt.errors import PrtError
-
-KINDS = ("none", "hann", "lanczos", "heat", "auto")
-
-
-@dataclass(frozen=True)
-class Window:
-    """A band window: ``kind``, its parameter (width W or heat time t) and weights (order,)."""
-
-    kind: str
-    param: float | None
-    weights: tuple
-
-    def as_dict(self) -> dict:
-        return {"kind": self.kind, "param": self.param, "weights": list(self.weights)}
-
-
-def weights(kind, order, param=None) -> np.ndarray:
-    """Window weights w_l, shape (order,), for kind none/hann/lanczos/heat (see module doc)."""
-    order = sh.check_order(order)
-    l = np.arange(order, dtype=np.float64)
-    if kind == "none":
-        return np.ones(order)
-    if kind in ("hann", "lanczos"):
-        width = float(order if param is None else param)
-        if not (math.isfinite(width) and width > 0):
-            raise PrtError(f"{kind} window width must be positive, got {param!r}")
-        x = l / width
-        w = 0.5 * (1.0 + np.cos(math.pi * x)) if kind == "hann" else np.sinc(x)
-        return np.where(x < 1.0, w, 0.0)
-    if kind == "heat":
-        if param is None:
-            raise PrtError("the heat window needs a time t, e.g. heat:0.01")
-        t = float(param)
-        if not (math.isfinite(t) and t >= 0):
-            raise PrtError(f"heat window time must be >= 0, got {param!r}")
-        return np.exp(-t * l * (l + 1.0))
-    raise PrtError(f"unknown window {kind!r}; use one of {', '.join(KINDS)}")
-
-
-def convolve(coeffs, lam) -> np.ndarray:
-    """Multiply band l of coeffs (C, ...) by lam[l] (order,): a zonal convolution."""
-    c = np.asarray(coeffs, dtype=np.float64)
-    lam = np.asarray(lam, dtype=np.float64)
-    order = sh.order_of(c.shape[0])
-    if lam.shape != (order,):
-        raise PrtError(f"need {order} band weights for order {order}, got shape {lam.shape}")
-    band = np.floor(np.sqrt(np.arange(order * order))).astype(np.int64)
-    return c * lam[band].reshape((-1,) + (1,) * (c.ndim - 1))
-
-
-def fibonacci_sphere(n) -> np.ndarray:
-    """n nearly uniform unit vectors (N, 3) on the spherical Fibonacci lattice."""
-    i = np.arange(n, dtype=np.float64) + 0.5
-    z = 1.0 - 2.0 * i / n
-    phi = i * math.pi * (3.0 - math.sqrt(5.0))
-    s = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    return np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=1)
-
+from prt.sh.basis import eval_into, evaluate
+from prt.sh.layout import order_of
 
 #: Search lattice spacing = (pi / n) / LATTICE_FRACTION for order n. A band-limited function
 #: of order n (degree n - 1) varies on the angular scale ~pi / n (its lobes); a lattice a
@@ -162,14 +89,14 @@ def _values_kernel(pts, cc, order, out):
     y = np.empty(order * order)
     for p in range(pts.shape[0]):
         for s in range(pts.shape[1]):
-            sh.eval_into(pts[p, s, 0], pts[p, s, 1], pts[p, s, 2], order, y)
+            eval_into(pts[p, s, 0], pts[p, s, 1], pts[p, s, 2], order, y)
             acc = 0.0
             for i in range(order * order):
                 acc += cc[p, i] * y[i]
             out[p, s] = acc
 
 
-class _MinimumFinder:
+class MinimumFinder:
     """Global minimum over the sphere of sum_i c_i y_i, for many c with one order.
 
     A cube lattice of spacing (pi / n) / fraction finds the basins; the lowest lattice
@@ -186,7 +113,7 @@ class _MinimumFinder:
         n = self.dirs.shape[0]
         self.Y = None
         if n * order * order * 8 <= CACHE_BYTES:
-            self.Y = sh.evaluate(self.dirs, order)
+            self.Y = evaluate(self.dirs, order)
 
     def _lattice_values(self, c):
         if self.Y is not None:
@@ -194,7 +121,7 @@ class _MinimumFinder:
         out = np.empty((self.dirs.shape[0], c.shape[1]))
         step = max(1, CACHE_BYTES // (8 * self.order * self.order))
         for s in range(0, self.dirs.shape[0], step):
-            out[s:s + step] = sh.evaluate(self.dirs[s:s + step], self.order) @ c
+            out[s:s + step] = evaluate(self.dirs[s:s + step], self.order) @ c
         return out
 
     def _values(self, pts, cc):
@@ -309,109 +236,6 @@ def sphere_minimum(coeffs, fraction=LATTICE_FRACTION):
     """
     c = np.asarray(coeffs, dtype=np.float64)
     cc = c.reshape(c.shape[0], -1)
-    order = sh.order_of(c.shape[0])
-    val, where = _MinimumFinder(order, fraction).minimum(cc)
+    order = order_of(c.shape[0])
+    val, where = MinimumFinder(order, fraction).minimum(cc)
     return (val, where) if c.ndim == 2 else (val[0], where[0])
-
-
-def auto_heat(coeffs, rtol=1e-3):
-    """Smallest heat time t whose reconstruction is non-negative on the whole sphere.
-
-    The minimum at each trial t is found by :func:`sphere_minimum`'s method (a lattice of
-    spacing (pi / n) / 8 plus Newton refinement, accurate to far below 1e-9 of the mean);
-    the t found is confirmed on a lattice twice as dense, and the search continues there if
-    that check fails. Bisection is sound by the minimum principle (module doc).
-
-    Parameters
-    ----------
-    coeffs : (C, K) or (C,) radiance coefficients.
-    rtol : float
-        Relative precision of t.
-
-    Returns
-    -------
-    t : float, 0.0 when the unfiltered reconstruction is already non-negative.
-    """
-    c = np.asarray(coeffs, dtype=np.float64).reshape(np.shape(coeffs)[0], -1)
-    order = sh.order_of(c.shape[0])
-    if np.any(c[0] < 0):
-        raise PrtError("the lighting's mean is negative: no window can make it non-negative")
-    c = np.unique(c, axis=1)  # grey lighting: one channel to search, not three
-    l = np.floor(np.sqrt(np.arange(order * order)))
-    lap = l * (l + 1.0)
-    coarse = _MinimumFinder(order)
-
-    def ok(t, finder):
-        return finder.minimum(c * np.exp(-t * lap)[:, None], stop_below=0.0)[0].min() >= 0.0
-
-    def search(lo, hi, finder):
-        while not ok(hi, finder):
-            lo, hi = hi, 2.0 * hi
-            if hi > 1e4:  # only the DC term is left long before this
-                raise PrtError("could not find a non-negative heat window")
-        while hi - lo > rtol * hi:
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if ok(mid, finder) else (mid, hi)
-        return hi
-
-    if ok(0.0, coarse):
-        t = 0.0
-    else:
-        t = search(0.0, 1e-4, coarse)
-    fine = _MinimumFinder(order, CHECK_REFINE * LATTICE_FRACTION)
-    if not ok(t, fine):
-        t = search(t, max(2.0 * t, 1e-4), fine)
-    return t
-
-
-def parse(text):
-    """(kind, param) from a command-line spec: none, hann[:W], lanczos[:W], heat:T or auto."""
-    kind, _, rest = str(text).partition(":")
-    if kind not in KINDS or (kind in ("none", "auto") and rest):
-        raise PrtError(f"bad window {text!r}: use none, hann[:W], lanczos[:W], heat:T or auto")
-    if not rest:
-        return kind, None
-    try:
-        return kind, float(rest)
-    except ValueError:
-        raise PrtError(f"bad window parameter in {text!r}: expected a number") from None
-
-
-def window(coeffs, kind="none", param=None):
-    """Apply a window to radiance coefficients.
-
-    Parameters
-    ----------
-    coeffs : (C, K) or (C,) array_like, ordered i = l*(l+1) + m.
-    kind : {"none", "hann", "lanczos", "heat", "auto"}
-    param : float, optional
-        Width W for hann/lanczos (default order), time t for heat; unused for auto.
-
-    Returns
-    -------
-    windowed : ndarray like coeffs, float64
-    info : Window
-        The kind, the parameter actually used (the found t for auto) and the weights.
-    """
-    c = np.asarray(coeffs, dtype=np.float64)
-    order = sh.order_of(c.shape[0])
-    if kind == "auto":
-        param = auto_heat(c)  # "auto" is the heat window with the smallest safe time
-        w = weights("heat", order, param)
-        info = Window("auto", float(param), tuple(float(v) for v in w))
-    else:
-        w = weights(kind, order, param)
-        if kind in ("hann", "lanczos") and param is None:
-            param = float(order)
-        info = Window(kind, None if param is None else float(param), tuple(float(v) for v in w))
-    return convolve(c, w), info
-
-
-def irradiance(coeffs) -> np.ndarray:
-    """Irradiance coefficients E_lm = A_l L_lm (C, ...) from radiance coefficients.
-
-    E(n) = sum_lm E_lm y_lm(n) is the irradiance integral of L(w) max(n . w, 0) dw at a
-    surface of normal n; a diffuse albedo rho reflects radiance (rho / pi) E(n).
-    """
-    c = np.asarray(coeffs, dtype=np.float64)
-    return convolve(c, zonal.clamped_cosine(sh.order_of(c.shape[0])))

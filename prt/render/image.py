@@ -17,7 +17,7 @@ pixel and channel,
 
 EXR output stays linear and unscaled (no exposure, no tone map): it holds radiance in
 the environment map's units. Every file is written atomically (``prt.atomic``);
-:func:`write_exr` delegates to ``prt.exr.write``.
+:func:`write_exr` delegates to ``prt.io.exr.write``.
 """
 
 import math
@@ -208,7 +208,7 @@ def to_display(image, exposure=0.0, tonemap="none", dither=False, seed=0, alpha=
         Seed of the dither noise (the same seed gives the same bytes).
     alpha : (H, W) float array in [0, 1], optional
         Coverage. ``image`` is then taken as premultiplied (colour times coverage over a
-        black background, as ``prt.vbuffer`` resolves it): the colour is divided by alpha
+        black background, as ``prt.render.vbuffer`` resolves it): the colour is divided by alpha
         where alpha > 0 before encoding, and alpha becomes the fourth (linear, straight)
         channel, as PNG expects.
 
@@ -269,8 +269,8 @@ def read_png(path):
 
 
 def write_exr(path, image, attrs=None) -> None:
-    """Write linear radiance (H, W, 3) as a float32 EXR, atomically (via ``prt.exr``)."""
-    from prt import exr
+    """Write linear radiance (H, W, 3) as a float32 EXR, atomically (via ``prt.io.exr``)."""
+    from prt.io import exr
 
     img = _check_image(image)
     exr.write(path, img.astype(np.float32, copy=False), attrs)

@@ -16,7 +16,7 @@ Layout (``format_version`` 1)::
 
 ``coefficients`` are L_i = integral of L(w) y_i(w) dw in the map's radiance units, world
 frame, after rotation and windowing; a shader evaluates L(w) = sum_i L_i y_i(w), or the
-diffuse radiance (rho / pi) sum_i A_l L_i y_i(n) (prt.window.irradiance).
+diffuse radiance (rho / pi) sum_i A_l L_i y_i(n) (prt.sh.window.irradiance).
 """
 
 import hashlib
@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from prt import CONVENTION, __version__, sh
+from prt import CONVENTION, __version__
 from prt.atomic import write_text
 from prt.errors import PrtError
+from prt.sh.layout import check_order
 
 FORMAT = "prt-light"
 FORMAT_VERSION = 1
@@ -59,44 +60,6 @@ class Light:
     window: dict = field(default_factory=lambda: {"kind": "none", "param": None})
     rotation: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     source: dict = field(default_factory=dict)
-
-
-def from_envmap(env, order, rotation=None, window="none") -> Light:
-    """SH lighting of a loaded environment map: project, rotate, window (in that order).
-
-    The one pipeline behind ``prt light`` and scene ``[lighting]`` tables, so both give
-    identical coefficients.
-
-    Parameters
-    ----------
-    env : prt.envmap.EnvMap
-    order : int
-    rotation : (4,) quaternion (w, x, y, z) or (3, 3) matrix, optional
-        Rotates the lighting: L'(w) = L(R^-1 w), applied to the coefficients.
-    window : str or (kind, param)
-        A window spec as on the command line (``"hann:4"``, ``"auto"``, ...).
-
-    Returns
-    -------
-    Light
-        coeffs (C, 3) and the metadata ``save`` writes (source path, sha256, layout, size).
-    """
-    from prt import envmap as _envmap
-    from prt import window as _window
-    from prt.rotation import as_quaternion
-
-    kind, param = _window.parse(window) if isinstance(window, str) else window
-    coeffs = _envmap.project(env, order)
-    q = np.array([1.0, 0.0, 0.0, 0.0]) if rotation is None else as_quaternion(rotation)
-    if rotation is not None:
-        coeffs = sh.rotate(coeffs, q)
-    coeffs, info = _window.window(coeffs, kind, param)
-    source = {"layout": env.layout, "width": env.width, "height": env.height,
-              "repaired_pixels": env.repaired}
-    if env.path is not None:
-        source = {"path": str(env.path), "sha256": sha256(env.path), **source}
-    return Light(coeffs=coeffs, order=sh.check_order(order), window=info.as_dict(), rotation=q,
-                 source=source)
 
 
 def sha256(path) -> str:
@@ -151,7 +114,7 @@ def save(path, coeffs, window=None, rotation=None, source=None) -> None:
     coeffs : (C, 3) array_like of float
         Radiance coefficients, i = l*(l+1) + m.
     window : dict, optional
-        ``prt.window.Window.as_dict()`` of the applied window.
+        ``prt.sh.window.Window.as_dict()`` of the applied window.
     rotation : (4,) quaternion, optional
     source : dict, optional
         e.g. ``{"path": ..., "sha256": ..., "layout": ..., "width": ..., "height": ...}``.
@@ -195,7 +158,7 @@ def load(path) -> Light:
     if doc.get("order") != order:
         raise PrtError(f"light file '{p}': order {doc.get('order')!r} does not match its "
                        f"{c.shape[0]} coefficient rows (order {order})")
-    sh.check_order(order, f"light file '{p}' order")
+    check_order(order, f"light file '{p}' order")
     try:
         q = np.asarray(doc.get("rotation", [1.0, 0.0, 0.0, 0.0]), dtype=np.float64)
     except (TypeError, ValueError):

@@ -1,7 +1,7 @@
 """Environment-map radiance toward directions: the numba kernel behind ``prt.envmap.lookup``.
 
 One pass per direction, in parallel: normalise, rotate (R^T d = R^-1 d, so the map reads
-L(R^-1 w)), map to continuous pixel coordinates exactly as :mod:`prt.maplayout` does
+L(R^-1 w)), map to continuous pixel coordinates exactly as :mod:`prt.lighting.layout` does
 (``direction_to_pixel``: pixel centres at integers), then filter:
 
 * nearest: the pixel whose centre is closest in (row, col), rows clamped, columns

@@ -2,10 +2,10 @@
 
 The lighting is projected to SH once per environment map. Each frame then costs only
 coefficient arithmetic, a per-vertex dot product and an image resolve
-(``prt.render.Renderer``); nothing is re-projected or re-traced:
+(``prt.render.renderer.Renderer``); nothing is re-projected or re-traced:
 
 - **orientation**: unit quaternions (w, x, y, z) interpolated by spherical linear
-  interpolation (``prt.rotation.slerp``) between key orientations, piecewise with
+  interpolation (``prt.geometry.rotation.slerp``) between key orientations, piecewise with
   uniform timing; ``--spin AXIS`` is the special case of quarter-turn keys about one
   axis (a constant angular velocity, one turn over the animation by default);
 - **rotation of the coefficients**: L' = D(R) L with ``prt.sh.rotation_matrix`` (so the
@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from prt import image, rotation
 from prt.atomic import atomic_path
-from prt.errors import PrtError
+from prt.errors import ParamError, PrtError
+from prt.geometry import rotation
+from prt.render import image
 
 log = logging.getLogger("prt")
 
@@ -139,7 +140,7 @@ def parse_axis(text):
     except ValueError:
         v = np.zeros(0)
     if v.shape != (3,) or not np.all(np.isfinite(v)) or not np.any(v):
-        raise PrtError(f"--spin must be x, y, z (optionally signed) or X,Y,Z, got {text!r}")
+        raise ParamError("axis", f"must be x, y, z (optionally signed) or X,Y,Z, got {text!r}")
     return v
 
 
@@ -191,14 +192,14 @@ def animate(renderer, lights, orientations, weights, out_dir, background=None,
 
     Parameters
     ----------
-    renderer : prt.render.Renderer
+    renderer : prt.render.renderer.Renderer
     lights : (M, C, 3) float, radiance SH coefficients of the M maps (unrotated)
     orientations : (T, 4) unit quaternions, the lighting rotation of each frame
     weights : (T, M) cross-fade weights of each frame (see :func:`crossfade_weights`)
     out_dir : str or Path, created if needed; frames are ``frame_%04d.png`` (those of an
         earlier, longer animation in the same folder are removed)
-    background : prt.render.Background, optional (its envmaps, if any, are the M maps)
-    exposure, tonemap : display encoding (``prt.image.to_display``)
+    background : prt.render.background.Background, optional (its envmaps, if any, are the M maps)
+    exposure, tonemap : display encoding (``prt.render.image.to_display``)
     gif : bool, also write ``animation.gif``
     fps : float, frame rate of the GIF
     base_rotation : (4,) quaternion applied before each frame's orientation (the scene's

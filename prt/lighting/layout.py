@@ -28,9 +28,6 @@ import math
 
 import numpy as np
 
-LAYOUTS = ("latlong", "angular")
-
-
 # ------------------------------------------------------------------------ lat-long
 
 

@@ -1,13 +1,13 @@
 """Visibility buffer: which triangle each camera sample sees, and where on it.
 
-Built once per camera from Embree primary rays (``prt.raycast.RayScene.intersect``) and
+Built once per camera from Embree primary rays (``prt.geometry.raycast.RayScene.intersect``) and
 reused for every relit frame, so a frame costs no ray tracing. Each pixel carries ``spp``
-samples (``prt.camera.Camera.rays``: a k x k stratified grid when spp = k*k), each with a
+samples (``prt.geometry.camera.Camera.rays``: a k x k stratified grid when spp = k*k), each with a
 triangle id (-1 = background) and the barycentrics (u, v) of the face's vertices 1 and 2
-(vertex 0 has weight 1 - u - v), as in the ``prt.raycast`` contract.
+(vertex 0 has weight 1 - u - v), as in the ``prt.geometry.raycast`` contract.
 
 A frame resolves the buffer with one numba kernel: per-vertex radiance (the output of
-``prt.shade.shade``) is interpolated barycentrically at each sample (Gouraud shading of
+``prt.shading.shade.shade``) is interpolated barycentrically at each sample (Gouraud shading of
 the per-vertex PRT solution), the samples of a pixel are averaged with equal weights (a
 box filter over the pixel), and the background is blended in by coverage:
 
@@ -16,7 +16,7 @@ box filter over the pixel), and the background is blended in by coverage:
 The surface term is the box-filtered radiance of the covered part of the pixel, so edges
 are antialiased; the background B is taken at the pixel centre.
 
-Double-sided surfaces are stored as two one-sided layers (``prt.scene.SceneMesh``): every
+Double-sided surfaces are stored as two one-sided layers (``prt.geometry.world.SceneMesh``): every
 double-sided face f has a twin face ``face_twin[f]`` over twin vertices (same positions,
 negated normals, their own transfer) and reversed winding, and only the original faces
 are traced. A sample that hits the back of f (geometric normal by winding pointing away
@@ -39,11 +39,11 @@ from numba import prange
 
 from prt._jit import pjit
 from prt.errors import PrtError
+from prt.geometry.mesh import face_areas
+from prt.geometry.twins import BACK, hit_side
+from prt.settings import MAX_SPP, positive_int
 
 __all__ = ["VisibilityBuffer", "DEFAULT_SPP", "BACK"]
-
-#: ``prim`` value of a sample that sees the back of a single-sided face: covered, black.
-BACK = -2
 
 #: Samples per pixel by default: a 2 x 2 stratified grid.
 DEFAULT_SPP = 4
@@ -89,62 +89,23 @@ def _resolve_kernel(prim, bu, bv, faces, values, background, out):
 
 
 @pjit
-def _backface_kernel(prim, bu, bv, dirs, positions, faces, face_twin):
+def _backface_kernel(prim, bu, bv, dirs, fnormal, face_twin):
     """In place: samples on the back of a face move to its twin (u <-> v), or become
-    :data:`BACK` when the face is single-sided (no twin).
+    :data:`BACK` when the face is single-sided (:func:`prt.geometry.twins.hit_side`).
 
-    prim, bu, bv (N,), dirs (N, 3) float64 ray directions, positions (V, 3) float64,
-    faces (F, 3) int32, face_twin (F,) int32 (-1 = none).
+    prim, bu, bv (N,), dirs (N, 3) ray directions, fnormal (F_traced, 3) float64 winding
+    normals of the traced faces, face_twin (F,) int32 (-1 = none).
     """
     for s in prange(prim.shape[0]):
         f = prim[s]
         if f < 0:
             continue
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        e1x = positions[b, 0] - positions[a, 0]
-        e1y = positions[b, 1] - positions[a, 1]
-        e1z = positions[b, 2] - positions[a, 2]
-        e2x = positions[c, 0] - positions[a, 0]
-        e2y = positions[c, 1] - positions[a, 1]
-        e2z = positions[c, 2] - positions[a, 2]
-        # n_g = e1 x e2 (counter-clockwise winding = front)
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
-        if nx * dirs[s, 0] + ny * dirs[s, 1] + nz * dirs[s, 2] > 0.0:
-            if face_twin[f] >= 0:
-                prim[s] = face_twin[f]
-                t = bu[s]
-                bu[s] = bv[s]
-                bv[s] = t
-            else:
-                prim[s] = BACK
-
-
-def _twin_arrays(positions, faces, face_twin, n_traced):
-    """Validated C-contiguous (positions, faces, face_twin) for :func:`_twin_kernel`."""
-    positions = np.ascontiguousarray(positions, dtype=np.float64)
-    faces = np.asarray(faces)
-    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
-        raise PrtError(f"faces must be an (F, 3) integer array, got {faces.dtype} "
-                       f"{faces.shape}")
-    F = faces.shape[0]
-    if positions.ndim != 2 or positions.shape[1] != 3:
-        raise PrtError(f"positions must have shape (V, 3), got {positions.shape}")
-    if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[0]):
-        raise PrtError(f"faces index vertices outside [0, {positions.shape[0]})")
-    face_twin = np.asarray(face_twin)
-    if face_twin.shape != (F,) or not np.issubdtype(face_twin.dtype, np.integer):
-        raise PrtError(f"face_twin must be an ({F},) integer array, got {face_twin.dtype} "
-                       f"{face_twin.shape}")
-    if not 1 <= n_traced <= F:
-        raise PrtError(f"n_traced_faces must be in [1, {F}], got {n_traced}")
-    if F and (face_twin.min() < -1 or face_twin.max() >= F):
-        raise PrtError(f"face_twin entries must be -1 or face indices in [0, {F})")
-    return (positions, np.ascontiguousarray(faces, dtype=np.int32),
-            np.ascontiguousarray(face_twin, dtype=np.int32))
+        facing = (dirs[s, 0] * fnormal[f, 0] + dirs[s, 1] * fnormal[f, 1]
+                  + dirs[s, 2] * fnormal[f, 2])
+        p, u, v = hit_side(f, facing, bu[s], bv[s], face_twin)
+        prim[s] = p
+        bu[s] = u
+        bv[s] = v
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,16 +156,16 @@ class VisibilityBuffer:
         return self.prim.shape[2]
 
     @classmethod
-    def trace(cls, camera, scene, spp=DEFAULT_SPP, seed=0, twins=None):
+    def trace(cls, camera, scene, spp=DEFAULT_SPP, seed=0, mesh=None):
         """Trace ``spp`` primary rays per pixel of ``camera`` against ``scene``.
 
         Parameters
         ----------
-        camera : prt.camera.Camera
-        scene : prt.raycast.RayScene of the traced faces (``faces[:n_traced_faces]``)
+        camera : prt.geometry.camera.Camera
+        scene : prt.geometry.raycast.RayScene of the traced faces (``faces[:n_traced]``)
         spp : int, samples per pixel (a perfect square gives a stratified grid)
         seed : int, for jittered sample positions when spp is not a square
-        twins : (positions (V, 3), faces (F, 3), face_twin (F,)), optional
+        mesh : (positions (V, 3), faces (F, 3), twins TwinLayer), optional
             The whole mesh, twin faces included (the traced ones first, as in
             ``scene``). Back hits on faces with a twin move to the twin, back hits on
             single-sided faces become :data:`BACK` (module docstring), and the
@@ -215,20 +176,27 @@ class VisibilityBuffer:
         -------
         VisibilityBuffer of shape (camera.height, camera.width, spp).
         """
-        spp = int(spp)
-        if spp < 1 or spp > 256:
-            raise PrtError(f"samples per pixel must be in [1, 256], got {spp}")
+        spp = positive_int(spp, "spp", MAX_SPP)
         H, W = camera.height, camera.width
         origins, dirs = camera.rays(spp, seed)
         hits = scene.intersect(origins, dirs)
         prim, bu, bv = hits.prim, hits.u, hits.v
         n_faces = scene.n_faces
-        if twins is not None:
-            positions, faces, face_twin = _twin_arrays(*twins, scene.n_faces)
+        if mesh is not None:
+            positions, faces, twins = mesh
+            positions = np.asarray(positions, dtype=np.float64)
+            faces = np.asarray(faces)
             n_faces = faces.shape[0]
+            if twins.n_faces != n_faces or twins.n_traced != scene.n_faces:
+                raise PrtError(f"the twin layer ({twins.n_faces} faces, {twins.n_traced} "
+                               f"traced) does not match the mesh ({n_faces} faces) and the "
+                               f"ray scene ({scene.n_faces} faces)")
+            if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[0]):
+                raise PrtError(f"faces index vertices outside [0, {positions.shape[0]})")
+            _, fnormal = face_areas(positions, faces[:twins.n_traced])
             prim, bu, bv = (np.ascontiguousarray(a).copy() for a in (prim, bu, bv))
             _backface_kernel(prim, bu, bv, np.ascontiguousarray(dirs, dtype=np.float64),
-                             positions, faces, face_twin)
+                             np.ascontiguousarray(fnormal), twins.face_twin)
         shape = (H, W, spp)
         _, centre = camera.rays(1)
         return cls(prim.reshape(shape), bu.reshape(shape), bv.reshape(shape),
@@ -240,7 +208,7 @@ class VisibilityBuffer:
         Parameters
         ----------
         faces : (F, 3) int32 ndarray, C-contiguous, the faces the buffer was traced with
-        values : (V, 3) float32 ndarray, per-vertex linear radiance (``prt.shade.shade``)
+        values : (V, 3) float32 ndarray, per-vertex linear radiance (``prt.shading.shade.shade``)
         background : (H, W, 3) array or (3,) flat colour, linear radiance seen where
             samples miss
         out : (H, W, 3) float32 ndarray, optional, reused across frames

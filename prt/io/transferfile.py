@@ -1,13 +1,17 @@
 """The versioned, self-describing transfer file (``.npz``) that ``prt precompute`` writes.
 
 Contents (docs/ARCHITECTURE.md, "Transfer file"): ``format_version``, ``prt_version``,
-``convention`` (:data:`prt.CONVENTION`), ``coeffs`` ((V, C) or (V, C, 3) float32 or
-float16), ``positions`` (V, 3) float64, ``normals`` (V, 3) float32, ``faces`` (F, 3) int32,
-``albedo`` (V, 3) float32, ``object_id`` (V,) int32, ``order``, ``mode``, ``samples``,
-``bounces``, ``seed``, ``scene_hash``; also ``double_sided`` (F,) bool,
+``convention`` (:data:`prt.CONVENTION`), ``kind`` (the transfer kind, :mod:`prt.kinds`)
+and the kind's own members (``coeffs`` (V, C) or (V, C, 3) float32 or float16 for the
+vector kinds), ``positions`` (V, 3) float64, ``normals`` (V, 3) float32, ``faces`` (F, 3)
+int32, ``albedo`` (V, 3) float32, ``object_id`` (V,) int32, ``order``, ``mode``,
+``samples``, ``bounces``, ``seed``, ``scene_hash``; also ``double_sided`` (F,) bool,
 ``object_names`` (K,) str, ``face_twin`` (F,) int32 and ``n_traced_faces`` (the twin
-layer of double-sided surfaces, :class:`prt.scene.SceneMesh`). Every entry is a plain
+layer of double-sided surfaces, :mod:`prt.geometry.twins`). Every entry is a plain
 ``.npy`` member (no pickles), readable by ``numpy.load``.
+
+Format version 3 stores the kind explicitly; version-2 files (no ``kind``) still load,
+their kind being the one their mode produces (:data:`prt.settings.MODE_KIND`).
 
 The file is written atomically and byte-reproducibly (members in a fixed order, fixed
 zip timestamps), so the same inputs give the same bytes. :func:`load` refuses a file
@@ -26,15 +30,22 @@ import numpy as np
 import prt
 from prt import atomic
 from prt.errors import PrtError
+from prt.geometry.twins import TwinLayer
+from prt.kinds import registry
+from prt.settings import MODE_KIND, MODES
 
 #: Bump when the layout or meaning of any entry changes. 2: twin layer (face_twin,
-#: n_traced_faces) for double-sided surfaces.
-FORMAT_VERSION = 2
+#: n_traced_faces) for double-sided surfaces. 3: the transfer kind is stored (``kind``)
+#: and its members are the kind's own.
+FORMAT_VERSION = 3
+
+#: Versions this prt reads.
+READABLE_VERSIONS = (2, 3)
 
 _SCALARS = ("format_version", "prt_version", "convention", "order", "mode", "samples",
             "bounces", "seed", "scene_hash", "n_traced_faces")
-_ARRAYS = ("coeffs", "positions", "normals", "faces", "albedo", "object_id",
-           "double_sided", "object_names", "face_twin")
+_ARRAYS = ("positions", "normals", "faces", "albedo", "object_id", "double_sided",
+           "object_names", "face_twin")
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # the zip epoch: no wall-clock time in the bytes
 
 
@@ -44,9 +55,10 @@ class TransferData:
 
     Attributes
     ----------
-    coeffs : (V, C) or (V, C, 3) float32 (float16 on request); C = order**2, ordered
-        l*(l+1)+m; per linear RGB channel when interreflected. Transfer of incident
-        radiance (no albedo): L_o = (rho / pi) sum_i T_i L_i.
+    coeffs : ndarray, the plain form of the transfer kind ``kind``: (V, C) (``scalar``)
+        or (V, C, 3) (``channel``, per linear RGB channel) float32 (float16 on request);
+        C = order**2, ordered l*(l+1)+m. Transfer of incident radiance (no albedo):
+        L_o = (rho / pi) sum_i T_i L_i.
     positions : (V, 3) float64, world units
     normals : (V, 3) float32, unit
     faces : (F, 3) int32
@@ -54,16 +66,13 @@ class TransferData:
     object_id : (V,) int32, index into ``object_names``
     double_sided : (F,) bool
     object_names : list of str
-    face_twin : (F,) int32, the face on the other side (-1: single-sided); default: none
-    n_traced_faces : int, faces[:n_traced_faces] are traced, the rest are twins;
-        default: all faces. A hit on the back of traced face f with face_twin[f] >= 0
-        shades with face face_twin[f], barycentric weights (1-u-v, u, v) on (a, b, c)
-        becoming (1-u-v, v, u) on its vertices (a', c', b').
     order, samples, bounces, seed : int
     mode : str, "unshadowed" | "shadowed" | "interreflected"
     scene_hash : str, sha256 hex of the scene and mesh files
     prt_version, convention : str, as written (default: this prt)
     format_version : int
+    twins : prt.geometry.twins.TwinLayer, default: none (every face traced)
+    kind : str, the transfer kind (default: the one ``mode`` produces)
     """
 
     coeffs: np.ndarray
@@ -83,23 +92,24 @@ class TransferData:
     prt_version: str = prt.__version__
     convention: str = prt.CONVENTION
     format_version: int = FORMAT_VERSION
-    face_twin: np.ndarray | None = None
-    n_traced_faces: int | None = None
+    twins: TwinLayer | None = None
+    kind: str | None = None
 
     @classmethod
     def from_result(cls, mesh, result, scene_hash, coeffs=None):
-        """Bundle a ``prt.scene.SceneMesh`` and a ``prt.transfer.TransferResult``.
+        """Bundle a :class:`prt.geometry.world.SceneMesh` and a
+        :class:`prt.transfer.compute.TransferResult`.
 
         ``coeffs`` overrides ``result.coeffs`` (e.g. the same values cast to float16).
         """
+        st = result.settings
         return cls(
             coeffs=result.coeffs if coeffs is None else coeffs, positions=mesh.positions,
             normals=mesh.normals, faces=mesh.faces, albedo=mesh.albedo,
             object_id=mesh.object_id, double_sided=mesh.double_sided,
-            object_names=mesh.names, order=result.order, mode=result.mode,
-            samples=result.samples, bounces=result.bounces, seed=result.seed,
-            scene_hash=scene_hash, face_twin=getattr(mesh, "face_twin", None),
-            n_traced_faces=getattr(mesh, "n_traced_faces", None))
+            object_names=mesh.names, order=st.order, mode=st.mode, samples=st.samples,
+            bounces=result.bounces, seed=st.seed, scene_hash=scene_hash,
+            twins=getattr(mesh, "twins", None), kind=result.kind)
 
     def __post_init__(self):
         self.coeffs = np.asarray(self.coeffs)
@@ -112,32 +122,28 @@ class TransferData:
         self.object_id = np.asarray(self.object_id, dtype=np.int32)
         self.double_sided = np.asarray(self.double_sided, dtype=bool)
         self.object_names = [str(n) for n in self.object_names]
-        F = self.faces.shape[0] if self.faces.ndim == 2 else 0
-        if self.face_twin is None:
-            self.face_twin = np.full(F, -1, dtype=np.int32)
-        self.face_twin = np.asarray(self.face_twin, dtype=np.int32)
-        self.n_traced_faces = F if self.n_traced_faces is None else int(self.n_traced_faces)
         _check(self, "transfer data")
 
 
 def _check(d, where):
-    from prt.transfer import MODES
-
     if d.mode not in MODES:
         raise PrtError(f"{where}: unknown transfer mode {d.mode!r} (one of {', '.join(MODES)})")
+    if d.kind is None:
+        d.kind = MODE_KIND[d.mode]
+    kind = registry.get(d.kind)
     if d.albedo.size and not (np.all(np.isfinite(d.albedo)) and d.albedo.min() >= 0.0
                               and d.albedo.max() <= 1.0):
         raise PrtError(f"{where}: albedo must be finite and in [0, 1] (got values in "
                        f"[{np.nanmin(d.albedo):.3g}, {np.nanmax(d.albedo):.3g}])")
     V = d.positions.shape[0]
     C = int(d.order) ** 2
-    want = (V, C) if d.mode != "interreflected" else (V, C, 3)
+    want = kind.plain_shape(V, C)
     problems = []
     if d.positions.ndim != 2 or d.positions.shape[1] != 3:
         problems.append(f"positions {d.positions.shape}")
     if d.coeffs.shape != want:
         problems.append(f"coeffs {d.coeffs.shape} (expected {want} for order {d.order}, "
-                        f"mode {d.mode})")
+                        f"kind {kind.name})")
     for name in ("normals", "albedo"):
         if getattr(d, name).shape != (V, 3):
             problems.append(f"{name} {getattr(d, name).shape}")
@@ -147,24 +153,16 @@ def _check(d, where):
         problems.append(f"faces {d.faces.shape}")
     elif d.faces.size and (d.faces.min() < 0 or d.faces.max() >= V):
         problems.append("face indices out of range")
-    n_f = d.faces.shape[0]
+    n_f = d.faces.shape[0] if d.faces.ndim == 2 else 0
     if d.double_sided.shape != (n_f,):
         problems.append(f"double_sided {d.double_sided.shape}")
-    tw = d.face_twin
-    if tw.shape != (n_f,):
-        problems.append(f"face_twin {tw.shape}")
-    elif not 0 <= d.n_traced_faces <= n_f:
-        problems.append(f"n_traced_faces {d.n_traced_faces} of {n_f} faces")
-    elif n_f:
-        has = np.flatnonzero(tw >= 0)
-        if (tw.min() < -1 or tw.max() >= n_f or np.any(tw[tw[has]] != has)
-                or np.any(tw[has] == has) or np.any(tw[d.n_traced_faces:] < 0)
-                or np.any(tw[d.n_traced_faces:] >= d.n_traced_faces)
-                or np.any((tw[:d.n_traced_faces] >= 0)
-                          & (tw[:d.n_traced_faces] < d.n_traced_faces))):
-            problems.append("face_twin does not pair traced faces with twins both ways")
     if problems:
         raise PrtError(f"{where}: inconsistent shapes: {'; '.join(problems)}")
+    try:
+        d.twins = TwinLayer.of(None if d.twins is None else d.twins.face_twin,
+                               None if d.twins is None else d.twins.n_traced, n_f)
+    except PrtError as exc:
+        raise PrtError(f"{where}: inconsistent twin layer: {exc}") from None
 
 
 def save(path, data: TransferData) -> None:
@@ -172,7 +170,7 @@ def save(path, data: TransferData) -> None:
     if not isinstance(data, TransferData):
         raise PrtError(f"save needs a TransferData, got {type(data).__name__}")
     members = {
-        "format_version": np.int64(data.format_version),
+        "format_version": np.int64(FORMAT_VERSION),
         "prt_version": np.str_(data.prt_version),
         "convention": np.str_(data.convention),
         "order": np.int64(data.order),
@@ -181,7 +179,8 @@ def save(path, data: TransferData) -> None:
         "bounces": np.int64(data.bounces),
         "seed": np.int64(data.seed),
         "scene_hash": np.str_(data.scene_hash),
-        "coeffs": data.coeffs,
+        "kind": np.str_(data.kind),
+        **registry.get(data.kind).to_members(data.coeffs),
         "positions": data.positions,
         "normals": data.normals,
         "faces": data.faces,
@@ -189,8 +188,8 @@ def save(path, data: TransferData) -> None:
         "object_id": data.object_id,
         "double_sided": data.double_sided,
         "object_names": np.array(data.object_names, dtype=np.str_).reshape(-1),
-        "face_twin": data.face_twin,
-        "n_traced_faces": np.int64(data.n_traced_faces),
+        "face_twin": data.twins.face_twin,
+        "n_traced_faces": np.int64(data.twins.n_traced),
     }
     with atomic.atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
@@ -209,7 +208,7 @@ def load(path, scene_hash=None) -> TransferData:
     ----------
     path : str or Path
     scene_hash : str, optional; when given the file must have been computed from a
-        scene with this hash (:attr:`prt.scene.Scene.hash`)
+        scene with this hash (:attr:`prt.io.scene.Scene.hash`)
 
     Raises
     ------
@@ -250,12 +249,25 @@ def _read(path, zf, scene_hash):
     if "format_version" not in files:
         raise PrtError(f"{path}: not a prt transfer file (no format_version)")
     version = int(z("format_version"))
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         raise PrtError(f"{path}: transfer format version {version}, but this prt "
-                       f"reads version {FORMAT_VERSION}: re-run prt precompute")
+                       f"reads versions {', '.join(map(str, READABLE_VERSIONS))}: re-run "
+                       "prt precompute")
     missing = [k for k in _SCALARS + _ARRAYS if k not in files]
+    if version >= 3 and "kind" not in files:
+        missing.append("kind")
     if missing:
         raise PrtError(f"{path}: transfer file lacks {', '.join(missing)}")
+    mode = str(z("mode"))
+    # version 2 stored no kind: it is the one the file's mode produces
+    kind_name = str(z("kind")) if version >= 3 else MODE_KIND.get(mode, "scalar")
+    kind = registry.get(kind_name) if kind_name in registry.names() else None
+    if kind is None:
+        raise PrtError(f"{path}: unknown transfer kind {kind_name!r} (this prt knows "
+                       f"{', '.join(registry.names())}): written by a newer prt?")
+    absent = [m for m in kind.members if m not in files]
+    if absent:
+        raise PrtError(f"{path}: transfer file lacks {', '.join(absent)} (kind {kind_name})")
     convention = str(z("convention"))
     if convention != prt.CONVENTION:
         raise PrtError(f"{path}: convention {convention!r} differs from this prt's "
@@ -267,13 +279,13 @@ def _read(path, zf, scene_hash):
                        "since the precompute): re-run prt precompute")
     try:
         return TransferData(
-            coeffs=z("coeffs"), positions=z("positions"), normals=z("normals"),
+            coeffs=kind.from_members(z), positions=z("positions"), normals=z("normals"),
             faces=z("faces"), albedo=z("albedo"), object_id=z("object_id"),
             double_sided=z("double_sided"), object_names=list(z("object_names")),
-            order=int(z("order")), mode=str(z("mode")), samples=int(z("samples")),
+            order=int(z("order")), mode=mode, samples=int(z("samples")),
             bounces=int(z("bounces")), seed=int(z("seed")), scene_hash=file_hash,
             prt_version=str(z("prt_version")), convention=convention,
-            format_version=version, face_twin=z("face_twin"),
-            n_traced_faces=int(z("n_traced_faces")))
+            format_version=version, kind=kind_name,
+            twins=TwinLayer(z("face_twin"), int(z("n_traced_faces"))))
     except PrtError as exc:  # inconsistent contents: say which file
         raise PrtError(f"{path}: corrupt transfer file: {exc}") from None

@@ -27,10 +27,12 @@ import numba
 import numpy as np
 from numba import prange
 
-from prt import sh
 from prt._jit import pjit
 from prt.errors import PrtError
-from prt.maplayout import latlong_directions
+from prt.lighting.layout import latlong_directions
+from prt.sh.basis import eval_into, evaluate
+from prt.sh.layout import check_order, order_of
+from prt.sh.rotation import rotate
 
 #: Memory target (bytes) of one block of float64 work arrays.
 BLOCK_BYTES = 32 * 2 ** 20
@@ -69,7 +71,7 @@ def row_integrals(height, order):
     t = 2.0 * math.pi * np.arange(M) / M
     # y_lm(sin t, 0, cos t) for m >= 0 is N_lm sin^m(t) Q(cos t), the analytic continuation
     # of N_lm P_l^m(cos theta) to the whole circle (phi = pi gives the (-1)^m for t > pi).
-    Y = sh.evaluate(np.stack([np.sin(t), np.zeros(M), np.cos(t)], axis=1), order)
+    Y = evaluate(np.stack([np.sin(t), np.zeros(M), np.cos(t)], axis=1), order)
     cols = np.empty(pair.max() + 1, dtype=np.int64)
     for l in range(order):
         for m in range(l + 1):
@@ -133,7 +135,7 @@ def project_latlong(pixels, order):
     -------
     (C, K) float64 radiance coefficients (world frame), ordered i = l*(l+1) + m.
     """
-    order = sh.check_order(order)
+    order = check_order(order)
     p = _check_pixels(pixels)
     H, W, K = p.shape
     theta = row_integrals(H, order)
@@ -154,7 +156,7 @@ def project_latlong(pixels, order):
             else:
                 local[ls * (ls + 1) + m] += Tm.T @ A[:, :, m]
                 local[ls * (ls + 1) - m] += Tm.T @ A[:, :, order - 1 + m]
-    return sh.rotate(local, _LOCAL_TO_WORLD)
+    return rotate(local, _LOCAL_TO_WORLD)
 
 
 def project_angular(pixels, order, supersample=2):
@@ -172,7 +174,7 @@ def project_angular(pixels, order, supersample=2):
     -------
     (C, K) float64 radiance coefficients, ordered i = l*(l+1) + m.
     """
-    order = sh.check_order(order)
+    order = check_order(order)
     q = int(supersample)
     if q != supersample or not 1 <= q <= 16:
         raise PrtError(f"supersample must be an integer in 1..16, got {supersample!r}")
@@ -229,7 +231,7 @@ def _angular_kernel(blk, r0, height, order, x, w, acc):
                             continue
                         # (cos phi, sin phi) = (a, b) / rho: no atan2 (rho = 0 is the +Z pole)
                         f = 0.0 if rho == 0.0 else sr / rho
-                        sh.eval_into(f * aa, f * bb, math.cos(r), order, y)
+                        eval_into(f * aa, f * bb, math.cos(r), order, y)
                         for c in range(n_c):
                             g[c] += wt * y[c]
                         hit = True
@@ -256,7 +258,7 @@ def reconstruct(coeffs, dirs):
     c = np.asarray(coeffs, dtype=np.float64)
     if c.ndim not in (1, 2) or not np.all(np.isfinite(c)):
         raise PrtError(f"coefficients must be finite with shape (C,) or (C, K), got {c.shape}")
-    order = sh.order_of(c.shape[0])
+    order = order_of(c.shape[0])
     d = np.asarray(dirs, dtype=np.float64)
     if d.shape[-1:] != (3,):
         raise PrtError(f"directions must have shape (..., 3), got {d.shape}")
@@ -265,7 +267,7 @@ def reconstruct(coeffs, dirs):
     out = np.empty((flat.shape[0], cc.shape[1]))
     n = max(1, BLOCK_BYTES // (8 * order * order))
     for s in range(0, flat.shape[0], n):
-        out[s:s + n] = sh.evaluate(flat[s:s + n], order) @ cc
+        out[s:s + n] = evaluate(flat[s:s + n], order) @ cc
     return out.reshape(d.shape[:-1] + c.shape[1:])
 
 
@@ -276,13 +278,3 @@ def reconstruct_latlong(coeffs, height, width=None):
     if height < 1 or width < 1:
         raise PrtError(f"image size must be positive, got {width}x{height}")
     return reconstruct(coeffs, latlong_directions(height, width))
-
-
-def write_reconstruction(path, coeffs, height=256, width=None):
-    """Write the band-limited lighting as a lat-long RGB EXR (``envmap`` = latlong)."""
-    from prt import exr
-
-    c = np.asarray(coeffs, dtype=np.float64)
-    if c.ndim != 2 or c.shape[1] != 3:
-        raise PrtError(f"RGB coefficients (C, 3) are needed for an EXR, got shape {c.shape}")
-    exr.write(path, reconstruct_latlong(c, height, width), {"envmap": "latlong"})

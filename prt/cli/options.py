@@ -1,0 +1,58 @@
+"""Parser building blocks shared by every subcommand: the help formatter, the common
+flags, the subcommand factory, and the map from a library parameter to its flag."""
+
+import argparse
+
+
+class Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keep hand-written examples in epilogs; show defaults that say something.
+
+    Unlike argparse's ArgumentDefaultsHelpFormatter, options whose default is None or
+    False (optional values, plain flags) get no "(default: None)" noise.
+    """
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if ("%(default)" in text or default in (None, False, argparse.SUPPRESS)
+                or action.option_strings == [] and action.nargs in ("?", "*")):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def common_parent() -> argparse.ArgumentParser:
+    """Flags every subcommand accepts: ``-q/--quiet`` and ``-v/--verbose``."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("output")
+    g.add_argument("-q", "--quiet", action="store_true", help="print errors and warnings only")
+    g.add_argument("-v", "--verbose", action="store_true", help="print debugging detail")
+    return p
+
+
+def add_command(subparsers, name, help, description, examples):
+    """Create a subcommand parser with the shared flags, formatter and an examples epilog.
+
+    The parser is its own default ``parser`` (so the dispatcher can name the flag of a
+    parameter the library complains about, :func:`flag_of`)."""
+    p = subparsers.add_parser(
+        name, help=help, description=description, parents=[common_parent()],
+        formatter_class=Formatter, epilog="examples:\n" + "\n".join(f"  {e}" for e in examples),
+    )
+    p.set_defaults(parser=p)
+    return p
+
+
+def flag_of(parser, param):
+    """The command-line flag (``--samples``) of library parameter ``param`` in
+    ``parser``: an option whose destination is the parameter, or one the subcommand
+    declared for it (``set_defaults(param_flags={"axis": "--spin"})``); None if none."""
+    if parser is None:
+        return None
+    declared = parser.get_default("param_flags") or {}
+    if param in declared:
+        return declared[param]
+    for action in parser._actions:
+        if action.dest == param.replace("-", "_") and action.option_strings:
+            longs = [o for o in action.option_strings if o.startswith("--")]
+            return (longs or action.option_strings)[0]
+    return None

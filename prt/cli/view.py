@@ -1,0 +1,119 @@
+"""What ``prt render``, ``prt relight`` and ``prt demo`` share: the viewing options, and
+loading a scene, its transfer and a renderer from them."""
+
+import logging
+import re
+from pathlib import Path
+
+import numpy as np
+
+from prt.errors import PrtError
+from prt.render.image import TONEMAPS
+from prt.settings import LAYOUTS, MAX_IMAGE_SIDE, MAX_SPP, positive_int
+
+log = logging.getLogger("prt")
+
+
+def add_view_options(p):
+    """Flags shared by ``render`` and ``relight``: transfer, camera, display."""
+    p.add_argument("scene", metavar="SCENE.toml", help="scene file (camera, lighting)")
+    p.add_argument("--transfer", "-t", required=True, metavar="T.npz",
+                   help="transfer file written by 'prt precompute'")
+    p.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help="layout of --envmap; default: the scene's, else guessed")
+    p.add_argument("--rotate", metavar="SPEC", default=None,
+                   help="extra lighting rotation after the scene's: euler:X,Y,Z (degrees), "
+                        "quat:W,X,Y,Z or axis:X,Y,Z,DEG")
+    p.add_argument("--size", metavar="WxH", default=None,
+                   help="image size in pixels; default: the scene camera's")
+    p.add_argument("--spp", type=int, default=4,
+                   help="visibility samples per pixel (a square gives a stratified grid)")
+    p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    p.add_argument("--tonemap", choices=TONEMAPS, default="none",
+                   help="PNG tone map (none clips at 1)")
+    p.add_argument("--window", metavar="SPEC", default="none",
+                   help="SH ringing window on the lighting: none, hann[:W], lanczos[:W], "
+                        "heat:T or auto (see 'prt light')")
+    p.add_argument("--background", default=None, metavar="KIND",
+                   help="envmap (the map itself), sh (its SH reconstruction), transparent "
+                        "(PNG alpha = coverage), black, white, grey or R,G,B linear; "
+                        "default: envmap")
+
+
+def parse_size(text):
+    """``WxH`` -> (W, H) positive ints (at most MAX_IMAGE_SIDE each)."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
+    top = MAX_IMAGE_SIDE
+    if not m or not (1 <= int(m[1]) <= top and 1 <= int(m[2]) <= top):
+        raise PrtError(f"--size must be WxH with 1..{top} pixels each, e.g. 512x512, got "
+                       f"{text!r}")
+    return int(m[1]), int(m[2])
+
+
+def load_view(args):
+    """Scene, camera (resized by --size), transfer data, and the renderer, from the flags."""
+    from prt.io import scene as scenemod
+    from prt.io import transferfile
+    from prt.render.renderer import Renderer
+
+    sc = scenemod.load(args.scene)
+    if sc.camera is None:
+        raise PrtError(f"{sc.path}: no [camera] table; a scene to render needs one")
+    camera = sc.camera
+    if args.size is not None:
+        camera = camera.resized(*parse_size(args.size))
+    positive_int(args.spp, "spp", MAX_SPP)
+    data = transferfile.load(args.transfer)
+    if data.scene_hash != sc.hash:
+        # The transfer carries its own geometry, so the image is still consistent; only the
+        # camera and lighting come from the (edited) scene.
+        log.warning("%s was computed from another version of %s (scene hash differs); "
+                    "rendering the transfer's own geometry", args.transfer, sc.path)
+    log.info("%s: %d vertices, %d faces, %s transfer, order %d, %s", args.transfer,
+             data.positions.shape[0], data.faces.shape[0], data.mode, data.order,
+             data.coeffs.dtype)
+    renderer = Renderer.from_transfer(data, camera, spp=args.spp)
+    return sc, camera, data, renderer
+
+
+def envmap_paths(args, sc):
+    """The --envmap paths, else the scene's [lighting] envmap; (paths, layout)."""
+    given = getattr(args, "envmap", None)
+    if isinstance(given, str):
+        given = [given]
+    if given:
+        return [Path(p) for p in given], args.layout
+    if sc.lighting is None:
+        raise PrtError(f"{sc.path}: no [lighting] table; give --envmap")
+    return [sc.lighting.envmap], args.layout or sc.lighting.layout
+
+
+def lighting_rotation(args, sc):
+    """Scene rotation, then --rotate: q = q_cli * q_scene, (4,) unit quaternion."""
+    from prt.geometry import rotation
+
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    if sc.lighting is not None:
+        q = rotation.quat_normalize(sc.lighting.rotation)
+    if args.rotate is not None:
+        q = rotation.quat_mul(rotation.parse(args.rotate), q)
+    return q
+
+
+def project_lights(args, maps, order):
+    """SH radiance coefficients (M, C, 3) of the maps at ``order``, windowed per --window."""
+    from prt.lighting import envmap
+    from prt.sh import window as windows
+
+    kind, param = windows.parse(args.window)
+    out = []
+    for m in maps:
+        coeffs, _ = windows.window(envmap.project(m, order), kind, param)
+        out.append(coeffs)
+    return np.stack(out)
+
+
+def background_of(args, maps):
+    from prt.render.background import Background
+
+    return Background.parse(args.background or "envmap", envmaps=tuple(maps))

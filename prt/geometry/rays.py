@@ -1,0 +1,100 @@
+"""Where rays start: per-vertex origin offsets, the tangent nudge off seams, and the frame a
+scene far from the origin is traced in.
+
+Embree (through embreex) fixes tnear = 0 and works in float32, so a ray starting exactly
+on the surface can re-hit its own triangles; every ray the precompute casts from a vertex
+starts at p + eps (n + t) with eps from :func:`ray_offsets` (constants and their reasons
+in :mod:`prt.constants`) and t from :func:`inward_directions`. The renderer traces its
+camera rays in the same :func:`trace_origin` frame as the precompute.
+
+Arrays: positions (V, 3) float64 world units, faces (F, 3) int, normals (V, 3) unit.
+"""
+
+import numpy as np
+
+from prt.constants import (
+    FLOAT32_EPS,
+    RAY_OFFSET_EDGE_FACTOR,
+    RAY_OFFSET_FACTOR,
+    RAY_OFFSET_FLOOR_ULPS,
+)
+from prt.geometry.mesh import diagonal
+
+
+def ray_offsets(positions, faces=None):
+    """Per-vertex origin offset eps (V,) in world units (see :mod:`prt.constants`).
+
+    ``RAY_OFFSET_FACTOR`` times the scene diagonal, but (with ``faces``) at most
+    ``RAY_OFFSET_EDGE_FACTOR`` times the vertex's longest incident edge, and at least
+    ``RAY_OFFSET_FLOOR_ULPS`` float32 ulps of the vertex's largest coordinate.
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    floor = RAY_OFFSET_FLOOR_ULPS * FLOAT32_EPS * np.max(np.abs(P), axis=1)
+    eps = np.full(P.shape[0], RAY_OFFSET_FACTOR * diagonal(P))
+    if faces is not None:
+        F = np.asarray(faces, dtype=np.int64)
+        edge = np.zeros(P.shape[0])
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            length = np.linalg.norm(P[F[:, a]] - P[F[:, b]], axis=1)
+            np.maximum.at(edge, F[:, a], length)
+            np.maximum.at(edge, F[:, b], length)
+        local = RAY_OFFSET_EDGE_FACTOR * edge
+        eps = np.where(local > 0.0, np.minimum(eps, local), eps)  # a lone point: no edges
+    return np.maximum(eps, floor)
+
+
+def inward_directions(positions, faces, normals):
+    """Per-vertex unit tangent (V, 3) pointing into the vertex's own faces (0 if none).
+
+    The sum over incident faces of (centroid - vertex), minus its normal component. At a
+    hard edge or a mesh boundary, where two surfaces meet (a Cornell-box wall on its
+    floor, a box on the ground, a crease-split corner), ``p + eps n`` lies exactly in the
+    plane of the other surface, on its triangles: Embree (tnear = 0) then reports a hit
+    at t = 0 for every ray, and the vertex came out fully shadowed (black seams). Moving
+    the origin a further ``eps`` into the vertex's own faces takes it off that plane, on
+    the correct side of it; in the interior of a smooth surface the nudge is a harmless
+    ``eps``-sized shift within the surface.
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    N = np.asarray(normals, dtype=np.float64)
+    acc = np.zeros_like(P)
+    size = np.zeros(P.shape[0])
+    centroid = P[F].mean(axis=1)
+    for k in range(3):
+        arm = centroid - P[F[:, k]]
+        np.add.at(acc, F[:, k], arm)
+        np.add.at(size, F[:, k], np.linalg.norm(arm, axis=1))
+    acc -= np.sum(acc * N, axis=1, keepdims=True) * N
+    norm = np.linalg.norm(acc, axis=1)
+    # a full symmetric fan (the inside of a regular grid) sums to rounding noise: no
+    # direction to normalise, no nudge
+    keep = norm > 1e-6 * size
+    return np.where(keep[:, None], acc / np.where(keep, norm, 1.0)[:, None], 0.0)
+
+
+def trace_origin(positions):
+    """The point (3,) float64 a scene is ray traced about: its bounding-box centre when
+    that is far from the world origin, else the origin itself (zeros).
+
+    Transfer (and a camera's view) is invariant under translation, but Embree works in
+    float32, whose spacing grows with |p|: a scene whose centre is farther from the
+    origin than its own diagonal (a building in map coordinates, an object translated by
+    1e6) would need ray offsets of many float32 ulps of |p| (the floor in
+    :func:`ray_offsets`), larger than its contact shadows or the whole scene. Such a
+    scene is traced with ``positions - trace_origin(positions)``; scenes near the origin
+    are traced bit for bit as they are.
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    centre = 0.5 * (P.min(axis=0) + P.max(axis=0))
+    if np.linalg.norm(centre) > diagonal(P):
+        return centre
+    return np.zeros(3)
+
+
+def ray_origins(positions, faces, normals):
+    """Ray origins p + eps (n + t) (V, 3) float64 and the offsets eps (V,): off the surface
+    and off any surface meeting it at an edge (:func:`ray_offsets`,
+    :func:`inward_directions`)."""
+    eps = ray_offsets(positions, faces)
+    return positions + eps[:, None] * inward_directions(positions, faces, normals), eps

@@ -1,0 +1,139 @@
+"""The world mesh: every object of a scene loaded, cleaned, transformed and welded into one
+triangle mesh, with a twin layer for its double-sided surfaces.
+
+:func:`build` is what :meth:`prt.io.scene.Scene.build` runs; its :class:`SceneMesh` is the
+input of the precompute (:func:`prt.transfer.compute.compute`). Objects are composed in
+world space by their 4x4 object-to-world matrices (:mod:`prt.geometry.rotation`); normals
+are computed after the transform (a non-uniform scale changes them and the dihedral
+angles), with hard edges split (:func:`prt.geometry.normals.crease_normals`).
+"""
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from prt.geometry import mesh as meshmod
+from prt.geometry import rotation
+from prt.geometry.normals import crease_normals, vertex_normals
+from prt.geometry.twins import TwinLayer
+
+log = logging.getLogger("prt")
+
+
+@dataclass
+class SceneMesh:
+    """All objects welded into one world-space triangle mesh.
+
+    Attributes
+    ----------
+    positions : (V, 3) float64, world units
+    normals : (V, 3) float64, unit, smooth (angle-weighted) in world space
+    faces : (F, 3) int64, counter-clockwise seen from the front (the normal side)
+    albedo : (V, 3) float32, linear RGB of the vertex's object
+    object_id : (V,) int32, index into ``names``
+    double_sided : (F,) bool, the face's object flag
+    names : list of str, object names (the ground plane is "ground", last)
+    reports : list of prt.geometry.mesh.CleanReport, one per mesh object
+    twins : prt.geometry.twins.TwinLayer, the twin layer (default: none, every face
+        traced). A double-sided object is stored as two one-sided layers: every vertex
+        of it has a twin (same position, albedo and object id, negated normal), stored
+        after all the original vertices, and every face (a, b, c) a twin (a', c', b')
+        over the twin vertices, stored after all the original faces (:func:`with_twins`).
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    albedo: np.ndarray
+    object_id: np.ndarray
+    double_sided: np.ndarray
+    names: list = field(default_factory=list)
+    reports: list = field(default_factory=list)
+    twins: TwinLayer | None = None
+
+    def __post_init__(self):
+        if self.twins is None:
+            self.twins = TwinLayer.none(np.shape(self.faces)[0])
+
+
+def with_twins(mesh: SceneMesh) -> SceneMesh:
+    """``mesh`` with a twin layer for its double-sided faces (see :class:`SceneMesh`).
+
+    Every vertex used by a double-sided face is copied (same position, albedo, object
+    id; negated normal) after the existing vertices, and every double-sided face
+    (a, b, c) gets a twin (a', c', b') after the existing faces. Existing indices do not
+    change. A mesh that already has twins, or no double-sided face, is returned unchanged.
+    """
+    if mesh.twins.any or not np.any(mesh.double_sided):
+        return mesh
+    F = np.asarray(mesh.faces)
+    V = mesh.positions.shape[0]
+    two = np.flatnonzero(mesh.double_sided)
+    src = np.unique(F[two])  # the vertices to copy, in index order
+    new_index = np.full(V, -1, dtype=np.int64)
+    new_index[src] = V + np.arange(src.shape[0])
+    tf = new_index[F[two]][:, [0, 2, 1]]  # reversed winding: the normal flips
+    n_f = F.shape[0]
+    face_twin = np.full(n_f + two.shape[0], -1, dtype=np.int32)
+    face_twin[two] = n_f + np.arange(two.shape[0])
+    face_twin[n_f:] = two
+    return SceneMesh(
+        positions=np.concatenate([mesh.positions, mesh.positions[src]]),
+        normals=np.concatenate([mesh.normals, -mesh.normals[src]]),
+        faces=np.concatenate([F, tf]).astype(F.dtype),
+        albedo=np.concatenate([mesh.albedo, mesh.albedo[src]]),
+        object_id=np.concatenate([mesh.object_id, mesh.object_id[src]]),
+        double_sided=np.concatenate([mesh.double_sided, np.ones(two.shape[0], bool)]),
+        names=list(mesh.names), reports=list(mesh.reports),
+        twins=TwinLayer(face_twin, n_f))
+
+
+def build(objects, ground=None, where="scene") -> SceneMesh:
+    """Load, clean and transform every object into one :class:`SceneMesh`, with a twin
+    layer for the double-sided ones (:func:`with_twins`).
+
+    Parameters
+    ----------
+    objects : sequence of objects with ``name``, ``mesh`` (path), ``matrix`` (4, 4)
+        object-to-world, ``albedo`` (3,), ``double_sided`` and ``crease_angle`` (degrees),
+        as :class:`prt.io.scene.SceneObject`
+    ground : optional, with ``center`` (3,), ``size`` (2,), ``resolution``, ``albedo``,
+        ``double_sided`` (:class:`prt.io.scene.Ground`); named "ground", last
+    where : str, names the scene in mesh errors
+    """
+    parts = []
+    reports = []
+    for obj in objects:
+        v, f = meshmod.load_mesh(obj.mesh)
+        v, f, report = meshmod.clean(v, f, where=f"{where}: object {obj.name!r}")
+        if report.welded or report.degenerate or report.unreferenced:
+            log.info("%s: %s", obj.name, report)
+        reports.append(report)
+        w = rotation.apply_points(obj.matrix, v)
+        if np.linalg.det(obj.matrix[:3, :3]) < 0:
+            f = f[:, ::-1]  # a mirror turns the winding around; keep normals outside
+        # normals in world space, after the transform (non-uniform scale changes them and
+        # the dihedral angles); hard edges split their vertices
+        w, f, n, _ = crease_normals(w, f, obj.crease_angle)
+        parts.append((w, f, n, obj.albedo, obj.double_sided))
+    if ground is not None:
+        g = ground
+        v, f = meshmod.ground_plane(g.center, g.size, g.resolution)
+        parts.append((v, f, vertex_normals(v, f), g.albedo, g.double_sided))
+    P, N, F, A, I, D = [], [], [], [], [], []
+    offset = 0
+    for k, (v, f, n, alb, two) in enumerate(parts):
+        P.append(v)
+        N.append(n)
+        F.append(f + offset)
+        A.append(np.broadcast_to(alb, v.shape))
+        I.append(np.full(v.shape[0], k, dtype=np.int32))
+        D.append(np.full(f.shape[0], two, dtype=bool))
+        offset += v.shape[0]
+    names = [o.name for o in objects] + (["ground"] if ground is not None else [])
+    return with_twins(SceneMesh(
+        positions=np.concatenate(P), normals=np.concatenate(N),
+        faces=np.concatenate(F).astype(np.int64),
+        albedo=np.concatenate(A).astype(np.float32), object_id=np.concatenate(I),
+        double_sided=np.concatenate(D), names=names, reports=reports))

@@ -1,0 +1,127 @@
+"""Strict reading of TOML tables with errors that point at the right line.
+
+``tomllib`` gives values but no positions, so :class:`Context` indexes the file's table
+headers itself: each ``[table]`` and each ``[[array]]`` element (the k-th ``[[object]]``)
+is a section of lines, and a bad key is reported at its line *within its own table*, so
+``albedo`` of the second object is blamed on the second object's line, not on the first
+``albedo`` in the file. The typed readers (:func:`vec_of`, :func:`albedo_of`,
+:func:`bool_of`, :func:`file_of`) check one key each and raise :class:`prt.errors.PrtError`
+``FILE:LINE: [table] message``.
+"""
+
+import re
+
+import numpy as np
+
+from prt.errors import PrtError
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-]+)\s*\]\]?\s*(#.*)?$")
+
+
+class Context:
+    """Error context of one TOML file: its path, its lines and its table sections.
+
+    Sections are keyed by table name (``"camera"``) or, for arrays of tables, by
+    (name, index) (``("object", 1)`` is the second ``[[object]]``); ``None`` is the part
+    before the first header. :meth:`name` ties a display label used in messages
+    (``"object 'bunny'"``) to its section.
+    """
+
+    def __init__(self, path, text):
+        self.path = path
+        self.lines = text.splitlines()
+        self.sections = {}
+        self._labels = {}
+        counts = {}
+        start, key = 0, None
+        for n, line in enumerate(self.lines):
+            m = _HEADER.match(line)
+            if not m:
+                continue
+            self.sections.setdefault(key, (start, n))
+            name = m.group(2)
+            if m.group(1) == "[[":
+                key = (name, counts.get(name, 0))
+                counts[name] = key[1] + 1
+            else:
+                key = name
+            start = n
+        self.sections.setdefault(key, (start, len(self.lines)))
+
+    def name(self, label, section):
+        """Let messages about table ``label`` point into ``section``."""
+        self._labels[label] = section
+
+    def line_of(self, table, key):
+        """1-based line of ``key = ...`` inside ``table``'s section (of the table header
+        when ``key`` is None), or None when it cannot be found."""
+        section = self._labels.get(table, table)
+        lo, hi = self.sections.get(section, (0, len(self.lines)))
+        if key is None:
+            return lo + 1 if section in self.sections and section is not None else None
+        pat = re.compile(r"^\s*(" + re.escape(key) + r"\s*=|\[\[?\s*" + re.escape(key)
+                         + r"\s*\]\]?)")
+        for n in range(lo, hi):
+            if pat.match(self.lines[n]):
+                return n + 1
+        return None
+
+    def error(self, table, key, msg):
+        """A PrtError ``PATH:LINE: [table] msg`` (the line when it can be found)."""
+        line = self.line_of(table, key)
+        at = f":{line}" if line else ""
+        where = f"[{table}] " if table else ""
+        return PrtError(f"{self.path}{at}: {where}{msg}")
+
+
+def check_keys(ctx, table, data, allowed):
+    """``data`` must be a table holding only ``allowed`` keys."""
+    if not isinstance(data, dict):
+        raise ctx.error(None, table, f"'{table}' must be a table")
+    for key in data:
+        if key not in allowed:
+            raise ctx.error(table, key, f"unknown key {key!r} (allowed: {', '.join(allowed)})")
+
+
+def vec_of(ctx, table, data, key, n, default=None):
+    """``data[key]`` as a finite (n,) float64 array (``default`` when absent, else an
+    error naming the missing key)."""
+    if key not in data:
+        if default is None:
+            raise ctx.error(table, None, f"missing key {key!r}")
+        return np.asarray(default, dtype=np.float64)
+    val = data[key]
+    ok = (isinstance(val, list) and len(val) == n
+          and all(isinstance(x, int | float) and not isinstance(x, bool) for x in val))
+    if not ok:
+        raise ctx.error(table, key, f"{key} must be a list of {n} numbers, got {val!r}")
+    a = np.asarray(val, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ctx.error(table, key, f"{key} must be finite, got {val!r}")
+    return a
+
+
+def albedo_of(ctx, table, data, default):
+    """``data["albedo"]``: linear RGB (3,) in [0, 1]."""
+    a = vec_of(ctx, table, data, "albedo", 3, default)
+    if np.any(a < 0.0) or np.any(a > 1.0):
+        raise ctx.error(table, "albedo", f"albedo must be in [0, 1] (linear RGB), "
+                        f"got {a.tolist()}")
+    return a
+
+
+def bool_of(ctx, table, data, key, default):
+    """``data[key]`` as a bool (TOML ``true`` / ``false`` only)."""
+    val = data.get(key, default)
+    if not isinstance(val, bool):
+        raise ctx.error(table, key, f"{key} must be true or false, got {val!r}")
+    return val
+
+
+def file_of(ctx, table, data, key, base):
+    """``data[key]``, a path relative to the folder ``base``, resolved."""
+    val = data.get(key)
+    if not isinstance(val, str) or not val:
+        raise ctx.error(table, key if key in data else None,
+                        f"{key} must be a file path (string), got {val!r}")
+    return (base / val).resolve()

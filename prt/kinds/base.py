@@ -1,0 +1,56 @@
+"""The interface every transfer kind implements (:mod:`prt.kinds.registry`).
+
+Letters: V vertices, C = order**2 coefficients in ``prt.sh.layout`` order. A kind's
+*plain* form is what a precompute returns and a transfer file stores; its *packed* form
+is the layout its shading kernel streams every frame (made once by :meth:`pack`).
+Outgoing radiance is always L_o,c(v) = (rho_c(v) / pi) (T(v) . L)_c for lighting
+coefficients L (C, 3).
+"""
+
+
+class TransferKind:
+    """One representation of transfer.
+
+    Attributes
+    ----------
+    name : str, the registry key, stored in transfer files
+    shape_rule : str, the plain shape in words, e.g. ``"(V, C)"``
+    members : tuple of str, the transfer-file members holding the plain form
+    """
+
+    name = ""
+    shape_rule = ""
+    members = ()
+
+    def matches(self, shape) -> bool:
+        """True when a plain array of ``shape`` is of this kind."""
+        raise NotImplementedError
+
+    def plain_shape(self, n_vertices, n_coeffs) -> tuple:
+        """The plain shape for V vertices and C coefficients."""
+        raise NotImplementedError
+
+    def check(self, coeffs):
+        """Validate a plain array (shape, dtype); returns (V, C). Raises PrtError."""
+        raise NotImplementedError
+
+    def pack(self, coeffs):
+        """The packed array of a plain one (any memory layout; read-only result)."""
+        raise NotImplementedError
+
+    def unpack(self, data, n_vertices, n_coeffs):
+        """The plain array (a new C-contiguous copy) of a packed one."""
+        raise NotImplementedError
+
+    def shade(self, data, n_vertices, light, albedo, out, packed):
+        """out (V, 3) float32 = albedo/pi * (T . light) from the plain (``packed`` False,
+        C-contiguous) or packed form; returns the number of non-finite results."""
+        raise NotImplementedError
+
+    def to_members(self, coeffs) -> dict:
+        """The transfer-file members (name -> array) of a plain array."""
+        raise NotImplementedError
+
+    def from_members(self, read):
+        """The plain array from a file; ``read(name)`` returns one member."""
+        raise NotImplementedError

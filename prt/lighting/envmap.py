@@ -1,0 +1,294 @@
+"""Environment maps: loading, validation, layout, radiance lookup, and the SH lighting API.
+
+An :class:`EnvMap` holds linear RGB radiance (H, W, 3) float32 in one of the two layouts
+of docs/CONVENTIONS.md (``"latlong"`` or ``"angular"``, see :mod:`prt.lighting.layout`), with
+per-pixel world directions and solid angles computed on demand. Files are OpenEXR
+(:mod:`prt.io.exr`: scanline or tiled, half or float, RGB/RGBA/Y, any part) or Radiance
+``.hdr`` (:mod:`prt.io.hdr`), recognised by their magic bytes, not their suffix.
+
+:func:`project` is the SH projection (exact for lat-long pixels, :mod:`prt.lighting.projection`);
+reconstruction is :mod:`prt.lighting.projection`, windows and irradiance :mod:`prt.sh.window`.
+Orientation changes are rotations of the coefficients (:func:`prt.sh.rotation.rotate`),
+never pixel edits.
+"""
+
+import logging
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from prt.errors import ParamError, PrtError
+from prt.geometry.rotation import as_matrix
+from prt.io import exr, hdr
+from prt.lighting import layout as maplayout
+from prt.lighting import lookup as envlookup
+from prt.lighting import projection
+from prt.settings import check_layout as check_layout_name
+
+log = logging.getLogger("prt")
+
+
+@dataclass(frozen=True, eq=False)
+class EnvMap:
+    """A validated environment map.
+
+    Attributes
+    ----------
+    pixels : (H, W, 3) float32
+        Linear RGB radiance, finite and non-negative, row 0 at the top.
+    layout : str
+        ``"latlong"`` or ``"angular"``.
+    path : Path or None
+        Source file, if loaded from one.
+    repaired : int
+        Number of pixels changed by ``clamp=True`` (0 otherwise).
+    """
+
+    pixels: np.ndarray
+    layout: str
+    path: Path | None = None
+    repaired: int = 0
+
+    @property
+    def height(self) -> int:
+        return self.pixels.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.pixels.shape[1]
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(H, W, 3) float64 world-frame unit vectors of the pixel centres."""
+        return maplayout.directions(self.layout, self.height, self.width)
+
+    @cached_property
+    def solid_angles(self) -> np.ndarray:
+        """(H, W) float64 steradians: exact cells (lat-long) or the centre rule, zero off
+        the disc (angular). Lat-long values are a read-only broadcast of one per row."""
+        return maplayout.solid_angles(self.layout, self.height, self.width)
+
+    @cached_property
+    def _inside(self) -> np.ndarray:
+        """(H, W) uint8, 1 where a pixel carries radiance (solid angle > 0) for angular
+        maps; a (1, 1) placeholder for lat-long maps (every pixel counts)."""
+        if self.layout == "latlong":
+            return np.ones((1, 1), np.uint8)
+        return np.ascontiguousarray(self.solid_angles > 0.0, dtype=np.uint8)
+
+    @property
+    def name(self) -> str:
+        return f"'{self.path}'" if self.path is not None else "pixels"
+
+
+def _guess_layout(height, width, header_envmap, name):
+    if header_envmap == "ENVMAP_CUBE":
+        raise PrtError(f"envmap {name} is a cube map (EXR envmap=ENVMAP_CUBE); prt reads "
+                       "lat-long and angular maps only")
+    if header_envmap == "ENVMAP_LATLONG":
+        return "latlong", "the EXR envmap attribute"
+    if width == 2 * height:
+        return "latlong", "its 2:1 aspect ratio"
+    if width == height:
+        return "angular", "its 1:1 aspect ratio"
+    raise ParamError("layout", f"cannot be guessed for envmap {name} ({width}x{height}): "
+                     "lat-long maps are 2:1 and angular maps 1:1; give it, or resample the map")
+
+
+def check_layout(layout, height, width, name="pixels"):
+    """Validate a layout name against the image size; returns the layout."""
+    check_layout_name(layout)
+    if layout == "latlong" and width != 2 * height:
+        raise ParamError("layout", f"latlong does not fit envmap {name} ({width}x{height}): a "
+                         f"lat-long map is exactly 2:1 (width {2 * height}); a cropped map?")
+    if layout == "angular" and width != height:
+        raise ParamError("layout", f"angular does not fit envmap {name} ({width}x{height}): "
+                         "an angular map is square")
+    return layout
+
+
+def from_array(pixels, layout, clamp=False, path=None, _copy=True) -> EnvMap:
+    """Validate an (H, W, 3) radiance array and wrap it as an :class:`EnvMap`.
+
+    Parameters
+    ----------
+    pixels : (H, W, 3), (H, W, 1) or (H, W) array_like
+        Linear radiance; a single channel becomes grey RGB.
+    layout : str
+        ``"latlong"`` or ``"angular"``.
+    clamp : bool
+        Repair invalid pixels instead of rejecting them: NaN, -Inf and negative values
+        become 0, +Inf becomes the largest finite value in the map.
+    path : Path, optional
+        Source file (used in messages).
+
+    Raises
+    ------
+    PrtError
+        Zero-size image, wrong aspect ratio, or (without ``clamp``) NaN/Inf/negative
+        pixels, reported with their counts.
+    """
+    name = f"'{path}'" if path is not None else "pixels"
+    p = np.asarray(pixels)
+    if p.ndim == 2:
+        p = p[:, :, None]
+    if p.ndim != 3 or p.shape[2] not in (1, 3):
+        raise PrtError(f"envmap {name} must have shape (H, W, 3) or (H, W), got {p.shape}")
+    if p.shape[0] == 0 or p.shape[1] == 0:
+        raise PrtError(f"envmap {name} is empty ({p.shape[1]}x{p.shape[0]} pixels)")
+    if not (np.issubdtype(p.dtype, np.floating) or np.issubdtype(p.dtype, np.integer)):
+        raise PrtError(f"envmap {name} must hold numbers, got dtype {p.dtype}")
+    check_layout(layout, p.shape[0], p.shape[1], name)
+    # a private copy: clamping must not touch the caller's array (load owns its own)
+    p = np.array(p, dtype=np.float32, copy=True if _copy else None)
+    if p.shape[2] == 1:
+        p = np.repeat(p, 3, axis=2)
+    if layout == "angular":
+        # Outside the unit disc is not lighting (Debevec's captions live there): zero it so
+        # it can neither fail validation nor leak into lookups.
+        p[maplayout.angular_solid_angles(p.shape[0], p.shape[1]) == 0.0] = 0.0
+    nan = np.isnan(p).any(axis=2)
+    inf = np.isinf(p).any(axis=2)
+    neg = ((p < 0) & np.isfinite(p)).any(axis=2)
+    bad = nan | inf | neg
+    n_bad = int(bad.sum())
+    if n_bad:
+        what = ", ".join(f"{n} {k}" for n, k in ((int(nan.sum()), "NaN"),
+                         (int(inf.sum()), "Inf"), (int(neg.sum()), "negative")) if n)
+        if not clamp:
+            raise ParamError("clamp", f"is off, and envmap {name}: {n_bad} of {bad.size} pixels "
+                             f"are not valid radiance ({what}); fix the map, or turn it on "
+                             "to set them to 0 (+Inf to the largest finite value)")
+        finite = p[np.isfinite(p)]
+        top = float(finite.max()) if finite.size else 0.0
+        p = np.nan_to_num(p, nan=0.0, posinf=max(top, 0.0), neginf=0.0)
+        np.maximum(p, 0.0, out=p)
+        log.warning("envmap %s: clamped %d pixels (%s)", name, n_bad, what)
+    return EnvMap(pixels=p, layout=layout, path=path, repaired=n_bad if clamp else 0)
+
+
+def _read_pixels(p, part=0):
+    """(pixels (H, W, K), channel names, EXR envmap attribute or None) of a file."""
+    head = exr.file_head(p, "envmap")
+    if head == exr.MAGIC:
+        img = exr.read(p, part=part)
+        return img.pixels, img.channels, img.header.get("envmap")
+    if head[:2] == b"#?":
+        pixels, _ = hdr.read(p)
+        return pixels, ("R", "G", "B"), None
+    raise PrtError(f"envmap '{p}' is neither OpenEXR nor Radiance HDR (unrecognised magic "
+                   "bytes; a PNG/JPEG is not linear HDR data)")
+
+
+def load(path, layout=None, clamp=False, part=0) -> EnvMap:
+    """Load an environment map from an OpenEXR or Radiance HDR file.
+
+    Parameters
+    ----------
+    path : str or Path
+    layout : {"latlong", "angular"} or None
+        None guesses: the EXR ``envmap`` attribute when present, else 2:1 is lat-long and
+        1:1 angular. The choice is logged.
+    clamp : bool
+        Repair NaN/Inf/negative pixels instead of rejecting them (see :func:`from_array`).
+    part : int
+        Part of a multi-part OpenEXR file (default: the first).
+
+    Returns
+    -------
+    EnvMap
+        pixels (H, W, 3) float32 linear RGB (a Y-only file becomes grey; alpha is dropped).
+    """
+    p = Path(path)
+    if part != 0 and p.suffix.lower() == ".hdr":
+        raise PrtError(f"envmap '{p}': a Radiance HDR file has no parts (part={part})")
+    pixels, names, env_attr = _read_pixels(p, part)
+    H, W = pixels.shape[:2]
+    if H == 0 or W == 0:
+        raise PrtError(f"envmap '{p}' is empty ({W}x{H} pixels)")
+    if all(c in names for c in "RGB"):
+        rgb = pixels[..., [names.index(c) for c in "RGB"]]
+    elif "Y" in names:
+        rgb = pixels[..., [names.index("Y")]]
+    else:
+        raise PrtError(f"envmap '{p}' has channels {', '.join(names)}; need R, G, B or Y")
+    if layout is None:
+        layout, why = _guess_layout(H, W, env_attr, f"'{p}'")
+        log.info("envmap '%s': %dx%d, layout %s (from %s)", p, W, H, layout, why)
+    else:
+        log.info("envmap '%s': %dx%d, layout %s (given)", p, W, H, layout)
+    return from_array(rgb, layout, clamp=clamp, path=p, _copy=False)
+
+
+def project(envmap: EnvMap, order, supersample=2) -> np.ndarray:
+    """Radiance SH coefficients (C, 3) float64 of an environment map, ordered i = l*(l+1) + m.
+
+    Lat-long maps are integrated exactly over each pixel's cell; angular maps with a
+    ``supersample`` x ``supersample`` Gauss–Legendre rule per pixel (prt.lighting.projection).
+    """
+    if envmap.layout == "latlong":
+        return projection.project_latlong(envmap.pixels, order)
+    return projection.project_angular(envmap.pixels, order, supersample)
+
+
+def lookup(envmap: EnvMap, dirs, filter="bilinear", rotation=None) -> np.ndarray:
+    """Radiance of the map toward world directions (camera backgrounds, previews).
+
+    Parameters
+    ----------
+    envmap : EnvMap
+    dirs : (..., 3) array_like
+        Unit vectors, world frame.
+    filter : {"bilinear", "nearest"}
+        Bilinear interpolation between pixel centres, wrapping around in longitude
+        (lat-long) and ignoring pixels outside the disc (angular).
+    rotation : (4,) quaternion or (3, 3) matrix, optional
+        Look up the rotated map L(R^-1 w), matching SH coefficients rotated with
+        ``prt.sh.rotation.rotate(coeffs, rotation)`` (a background that agrees with the lighting).
+
+    Returns
+    -------
+    (..., 3) float32 radiance.
+
+    Notes
+    -----
+    One parallel numba pass (``prt.lighting.lookup.lookup_kernel``): the map is read exactly
+    where ``prt.lighting.layout.direction_to_pixel`` puts each direction; all-off-disc angular
+    neighbourhoods fall back to the nearest pixel. Directions need not be unit length.
+    """
+    if filter not in ("bilinear", "nearest"):
+        raise PrtError(f"lookup filter must be 'bilinear' or 'nearest', got {filter!r}")
+    d = np.asarray(dirs, dtype=np.float64)
+    if d.shape[-1:] != (3,):
+        raise PrtError(f"directions must have shape (..., 3), got {d.shape}")
+    if rotation is None:
+        R = np.eye(3)
+    else:
+        R = np.ascontiguousarray(as_matrix(rotation), dtype=np.float64)
+    flat = np.ascontiguousarray(d.reshape(-1, 3))
+    out = np.empty(flat.shape, np.float32)
+    # The kernel normalises, rotates, maps and filters in one pass (prt.lighting.lookup).
+    bad = envlookup.lookup_kernel(np.ascontiguousarray(envmap.pixels), envmap._inside,
+                                  envlookup.LATLONG if envmap.layout == "latlong"
+                                  else envlookup.ANGULAR, filter == "bilinear", R, flat, out)
+    if bad:
+        raise PrtError(f"lookup directions must be finite and non-zero ({bad} of "
+                       f"{flat.shape[0]} are not)")
+    return out.reshape(d.shape)
+
+
+def sphere_average(envmap: EnvMap) -> np.ndarray:
+    """Mean radiance over the sphere (3,), sum L dw / 4 pi (equals L00 / (2 sqrt(pi)))."""
+    w = envmap.solid_angles
+    return np.einsum("hw,hwk->k", w, envmap.pixels.astype(np.float64)) / (4.0 * math.pi)
+
+
+def write_reconstruction(path, coeffs, height=256, width=None):
+    """Write the band-limited lighting as a lat-long RGB EXR (``envmap`` = latlong)."""
+    c = np.asarray(coeffs, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise PrtError(f"RGB coefficients (C, 3) are needed for an EXR, got shape {c.shape}")
+    exr.write(path, projection.reconstruct_latlong(c, height, width), {"envmap": "latlong"})

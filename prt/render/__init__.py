@@ -1,0 +1,2 @@
+"""Rendering: the visibility buffer, one frame (shade, interpolate, background), display
+images, and relighting animations."""

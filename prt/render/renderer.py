@@ -1,0 +1,206 @@
+"""One frame: shade the vertices, interpolate at the visibility buffer, add the background.
+
+A :class:`Renderer` is built once per camera (it traces the visibility buffer, the only
+ray tracing of rendering) and then turns lighting coefficients into images at
+interactive rates:
+
+1. lighting (C, 3) radiance coefficients, optionally rotated by R with
+   :func:`prt.sh.rotation.rotation_matrix` (the rotated lighting is L'(w) = L(R^-1 w));
+2. per-vertex outgoing radiance with :func:`prt.shading.shade.shade` (albedo / pi times
+   T . L') on the transfer packed once by :func:`prt.shading.shade.prepare` at
+   construction;
+3. interpolation, box filter and coverage compositing with :mod:`prt.render.vbuffer`;
+4. the background where samples miss (:mod:`prt.render.background`): the environment map
+   seen through the camera (at R^-1 d for view direction d), its band-limited SH
+   reconstruction (the same lighting that shades the object, so the two always agree),
+   or a flat linear-RGB colour.
+
+Images are (H, W, 3) float32 linear radiance in the environment map's units, row 0 at the
+top.
+"""
+
+import dataclasses
+import time
+
+import numpy as np
+
+from prt.errors import PrtError
+from prt.geometry.raycast import RayScene
+from prt.geometry.rays import trace_origin
+from prt.geometry.twins import TwinLayer
+from prt.render import background as backgrounds
+from prt.render.vbuffer import DEFAULT_SPP, VisibilityBuffer
+from prt.sh.basis import evaluate
+from prt.sh.layout import order_of
+from prt.sh.rotation import rotation_matrix
+from prt.shading.shade import prepare, shade
+
+__all__ = ["Renderer", "fit_order"]
+
+
+def fit_order(light, n_coeffs):
+    """Lighting (C', 3) truncated or zero-padded to ``n_coeffs`` rows.
+
+    Truncation is exact for shading: the transfer has no coefficients beyond its own
+    order, so higher lighting bands contribute nothing to T . L.
+    """
+    light = np.asarray(light, dtype=np.float64)
+    if light.ndim != 2 or light.shape[1] != 3:
+        raise PrtError(f"lighting coefficients must have shape (C, 3), got {light.shape}")
+    order_of(light.shape[0])  # raises unless C is a square
+    if light.shape[0] >= n_coeffs:
+        return np.ascontiguousarray(light[:n_coeffs])
+    out = np.zeros((n_coeffs, 3))
+    out[: light.shape[0]] = light
+    return out
+
+
+class Renderer:
+    """Relight a precomputed scene from one camera.
+
+    Parameters
+    ----------
+    camera : prt.geometry.camera.Camera
+    positions : (V, 3) float, world-space vertex positions
+    faces : (F, 3) int, vertex indices (CCW)
+    coeffs : float32/float16 transfer in the plain form of its kind (e.g. (V, C) or
+        (V, C, 3), :mod:`prt.kinds`)
+    albedo : (V, 3) float, linear RGB
+    spp : int, visibility-buffer samples per pixel
+    scene : prt.geometry.raycast.RayScene, optional, reuse an existing Embree scene (of
+        ``faces[:twins.n_traced]``)
+    twins : prt.geometry.twins.TwinLayer, optional, the twin layer of double-sided
+        surfaces (default: none, every face traced): a camera sample on the back of a
+        face with a twin shows the twin (:mod:`prt.render.vbuffer`)
+    kind : str, optional, the transfer kind of ``coeffs`` (:mod:`prt.kinds`; inferred
+        from the shape when None)
+
+    Attributes
+    ----------
+    vbuffer : prt.render.vbuffer.VisibilityBuffer, traced once here
+    transfer : prt.shading.shade.PackedTransfer, the transfer packed once here for every frame
+    order : int, SH order of the transfer
+    timings : dict, milliseconds of the last :meth:`frame`: ``shade``, ``interpolate``
+        (resolve and composite) and ``background``
+    """
+
+    def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None,
+                 twins=None, kind=None):
+        coeffs = np.asarray(coeffs)
+        if coeffs.dtype not in (np.float32, np.float16):
+            coeffs = coeffs.astype(np.float32)
+        # Packed once here (the one copy) so every frame streams its kind's packed layout:
+        # same results as the plain array, bit for bit, at memory speed.
+        self.transfer = prepare(coeffs, kind)
+        V = self.transfer.n_vertices
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != (V, 3):
+            raise PrtError(f"positions must be ({V}, 3) to match the transfer, got "
+                           f"{positions.shape}")
+        self.faces = np.ascontiguousarray(faces, dtype=np.int32)
+        self.albedo = np.ascontiguousarray(np.broadcast_to(
+            np.asarray(albedo, dtype=np.float32), (V, 3)))
+        self.order = order_of(self.transfer.n_coeffs)
+        self.camera = camera
+        F = self.faces.shape[0]
+        twins = TwinLayer.none(F) if twins is None else twins
+        if twins.n_faces != F:
+            raise PrtError(f"the twin layer has {twins.n_faces} faces, the mesh {F}")
+        n_traced = twins.n_traced
+        traced_camera = camera
+        if scene is None:
+            # far from the world origin, trace about the scene's centre (float32 rays:
+            # see prt.geometry.rays.trace_origin); the camera moves with it
+            shift = trace_origin(positions)
+            if np.any(shift != 0.0):
+                positions = positions - shift
+                traced_camera = dataclasses.replace(
+                    camera, origin=tuple(np.subtract(camera.origin, shift)),
+                    target=tuple(np.subtract(camera.target, shift)))
+            scene = RayScene(positions, self.faces[:n_traced])
+        elif scene.n_faces != n_traced:
+            raise PrtError(f"the ray scene has {scene.n_faces} faces but the mesh traces "
+                           f"{n_traced} (twins.n_traced): build it from faces[:n_traced]")
+        self.scene = scene
+        self.vbuffer = VisibilityBuffer.trace(traced_camera, self.scene, spp,
+                                              mesh=(positions, self.faces, twins))
+        self._radiance = np.empty((V, 3), np.float32)
+        self._basis = {}  # SH order -> (N, C) float32 basis at the background directions
+        # Pixels where the background shows (some sample misses): the only ones whose
+        # background is computed, since it is weighted by 1 - alpha.
+        self._open = np.flatnonzero(self.vbuffer.alpha.ravel() < 1.0)
+        self.timings = {}
+
+    @classmethod
+    def from_transfer(cls, data, camera, spp=DEFAULT_SPP, scene=None):
+        """From a :class:`prt.io.transferfile.TransferData` (coeffs, positions, faces,
+        albedo, twins). ``scene``: an Embree scene of the traced faces to share between
+        renderers of the same geometry."""
+        return cls(camera, data.positions, data.faces, data.coeffs, data.albedo, spp,
+                   scene=scene, twins=data.twins, kind=data.kind)
+
+    @property
+    def shape(self):
+        """(H, W) of the frames."""
+        return self.vbuffer.shape
+
+    def vertex_radiance(self, light):
+        """Per-vertex outgoing radiance (V, 3) float32 for lighting (C', 3) (any order)."""
+        return shade(self.transfer, fit_order(light, self.transfer.n_coeffs), self.albedo,
+                     out=self._radiance)
+
+    def _sh_basis(self, order):
+        if order not in self._basis:
+            d = self.vbuffer.directions.reshape(-1, 3)[self._open]
+            self._basis[order] = evaluate(d, order).astype(np.float32)
+        return self._basis[order]
+
+    def background(self, bg, light, rotation=None, weights=None):
+        """Background image (H, W, 3) float32, or a (3,) colour for a flat one.
+
+        Only pixels that some sample misses are computed; fully covered pixels hold 0.
+
+        ``light`` is the frame's (already rotated) lighting for ``"sh"``; ``rotation``
+        (the frame's lighting rotation R) and ``weights`` (cross-fade weights, one per
+        envmap) apply to ``"envmap"``.
+        """
+        H, W = self.shape
+        if bg.kind in ("color", "transparent"):
+            return np.asarray(bg.color, np.float32)
+        d = self.vbuffer.directions.reshape(-1, 3)[self._open]
+        basis = self._sh_basis(order_of(np.shape(light)[0])) if bg.kind == "sh" else None
+        out = np.zeros((H * W, 3), np.float32)
+        out[self._open] = backgrounds.radiance(bg, d, light, rotation, weights, basis)
+        return out.reshape(H, W, 3)
+
+    def frame(self, light, rotation=None, background=None, weights=None, out=None):
+        """Render one frame.
+
+        Parameters
+        ----------
+        light : (C', 3) float, radiance SH coefficients of the (unrotated) lighting, any
+            order (the shading uses the transfer's order, the SH background all bands)
+        rotation : (4,) unit quaternion (w, x, y, z) or (3, 3) matrix, optional
+            Rotate the lighting by R: L'(w) = L(R^-1 w), via the SH rotation matrices.
+        background : prt.render.background.Background, optional (default black)
+        weights : (M,) float, cross-fade weights of ``background.envmaps`` (default 1)
+        out : (H, W, 3) float32, optional, reused across frames
+
+        Returns
+        -------
+        (H, W, 3) float32 linear radiance.
+        """
+        bg = backgrounds.Background() if background is None else background
+        light = np.asarray(light, dtype=np.float64)
+        t0 = time.perf_counter()
+        if rotation is not None:
+            light = rotation_matrix(rotation, order_of(light.shape[0])) @ light
+        radiance = self.vertex_radiance(light)
+        t1 = time.perf_counter()
+        back = self.background(bg, light, rotation, weights)
+        t2 = time.perf_counter()
+        img = self.vbuffer.resolve(self.faces, radiance, back, out)
+        t3 = time.perf_counter()
+        self.timings = {"shade": 1e3 * (t1 - t0), "background": 1e3 * (t2 - t1),
+                        "interpolate": 1e3 * (t3 - t2)}
+        return img

@@ -1,0 +1,62 @@
+"""The SH coefficient layout, public API: order n means bands l = 0 .. n-1, C = n*n
+coefficients, flat index i = l*(l+1) + m (docs/CONVENTIONS.md).
+
+Every function that returns coefficients states this ordering; these helpers are the one
+place it is computed.
+"""
+
+import math
+
+import numpy as np
+
+from prt.errors import ParamError, PrtError
+
+#: Highest order accepted by the public functions. The recurrence itself is stable far
+#: beyond this; the limit exists to catch absurd requests (C = order**2 per direction).
+MAX_ORDER = 64
+
+def n_coeffs(order: int) -> int:
+    """Number of coefficients C = order**2 of bands l = 0 .. order-1."""
+    return int(order) * int(order)
+
+
+def index(l: int, m: int) -> int:
+    """Flat index i = l*(l+1) + m of coefficient (l, m); requires |m| <= l."""
+    if l < 0 or abs(m) > l:
+        raise PrtError(f"SH index needs l >= 0 and |m| <= l, got l={l}, m={m}")
+    return l * (l + 1) + m
+
+
+def lm(order: int):
+    """Band and order of every coefficient.
+
+    Returns
+    -------
+    l, m : (C,) int64 arrays with ``index(l[i], m[i]) == i``.
+    """
+    order = check_order(order)
+    i = np.arange(order * order)
+    l = np.floor(np.sqrt(i)).astype(np.int64)
+    return l, i - l * (l + 1)
+
+
+def order_of(n_coeff: int) -> int:
+    """The order n with n*n == n_coeff; PrtError when n_coeff is not a perfect square."""
+    n = math.isqrt(int(n_coeff))
+    if n * n != n_coeff or n < 1:
+        raise PrtError(f"{n_coeff} is not a valid SH coefficient count (must be order**2)")
+    return n
+
+
+def check_order(order, name: str = "order") -> int:
+    """Validate an SH order (1 .. MAX_ORDER) and return it as int.
+
+    Raises :class:`prt.errors.ParamError` naming the parameter ``name``.
+    """
+    try:
+        o = int(order)
+    except (TypeError, ValueError):
+        raise ParamError(name, f"must be an integer, got {order!r}") from None
+    if o != order or not (1 <= o <= MAX_ORDER):
+        raise ParamError(name, f"must be an integer in 1..{MAX_ORDER}, got {order!r}")
+    return o

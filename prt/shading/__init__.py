@@ -1,0 +1,1 @@
+"""Shading: per-vertex outgoing radiance from transfer and lighting, every frame."""

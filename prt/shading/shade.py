@@ -1,0 +1,182 @@
+"""Per-vertex shading: the dot product of SH transfer with SH lighting, every frame.
+
+For every vertex v and colour channel c (docs/ARCHITECTURE.md, "Transfer"):
+
+    L_o,c(v) = (rho_c(v) / pi) * (T(v) . L)_c
+
+where T is the transfer of incident irradiance (no albedo) in the form of its kind
+(:mod:`prt.kinds`), L the (C, 3) radiance coefficients of the lighting (index
+i = l*(l+1) + m, :mod:`prt.sh.layout`) and rho the linear-RGB vertex albedo. The result is
+outgoing radiance in the units of the environment map.
+
+:func:`shade` checks shapes, dtypes, contiguity and finiteness and allocates the output;
+the arithmetic is the kind's kernel. :func:`prepare` packs a transfer once into the
+layout its kernel streams fastest (:class:`PackedTransfer`), with bit-for-bit the same
+results: the form a renderer uses every frame.
+"""
+
+import numpy as np
+
+from prt.errors import PrtError
+from prt.kinds import registry
+
+__all__ = ["PackedTransfer", "prepare", "shade", "transfer_bytes"]
+
+
+class PackedTransfer:
+    """Transfer in the packed layout of its kind (made by :func:`prepare`).
+
+    Attributes
+    ----------
+    data : ndarray, read-only, the kind's packed layout (e.g. (V/B, C, B) tiles for
+        ``scalar``, :mod:`prt.kinds.vector`)
+    kind : prt.kinds.base.TransferKind
+    n_vertices : int, V
+    n_coeffs : int, C = order**2
+    dtype : numpy.dtype, float32 or float16, the storage type of the source transfer
+    shape : tuple, the plain shape of the kind
+    nbytes : int, bytes one :func:`shade` call streams (``data.nbytes``, padding included)
+    """
+
+    __slots__ = ("data", "kind", "n_vertices", "n_coeffs")
+
+    def __init__(self, data, kind, n_vertices, n_coeffs):
+        self.data = data
+        self.kind = kind
+        self.n_vertices = int(n_vertices)
+        self.n_coeffs = int(n_coeffs)
+
+    @property
+    def dtype(self):
+        return self.data.dtype
+
+    @property
+    def shape(self):
+        return self.kind.plain_shape(self.n_vertices, self.n_coeffs)
+
+    @property
+    def nbytes(self):
+        return int(self.data.nbytes)
+
+    def unpack(self):
+        """The plain array (a new C-contiguous copy)."""
+        return self.kind.unpack(self.data, self.n_vertices, self.n_coeffs)
+
+    def __repr__(self):
+        return (f"PackedTransfer(kind={self.kind.name}, shape={self.shape}, "
+                f"dtype={self.dtype.name}, nbytes={self.nbytes})")
+
+
+def _kind_of(transfer, kind):
+    if not isinstance(transfer, np.ndarray):
+        raise PrtError(f"transfer must be a numpy array or PackedTransfer, got "
+                       f"{type(transfer).__name__}")
+    return registry.infer(transfer) if kind is None else registry.get(kind)
+
+
+def prepare(transfer, kind=None):
+    """Pack a transfer once (at load time) into the layout every frame streams fastest.
+
+    Parameters
+    ----------
+    transfer : ndarray in the plain form of its kind, float32 or float16, or
+        PackedTransfer (returned unchanged). Any memory layout is accepted here (this
+        is the one copy).
+    kind : str, optional, the transfer kind (inferred from the shape when None)
+
+    Returns
+    -------
+    PackedTransfer
+        Same values and dtype; :func:`shade` gives bit-for-bit the same result for it as
+        for ``transfer``.
+    """
+    if isinstance(transfer, PackedTransfer):
+        return transfer
+    tk = _kind_of(transfer, kind)
+    V, C = tk.check(transfer)
+    return PackedTransfer(tk.pack(transfer), tk, V, C)
+
+
+def transfer_bytes(transfer) -> int:
+    """Bytes one :func:`shade` call streams from ``transfer`` (its ``nbytes``)."""
+    if isinstance(transfer, PackedTransfer):
+        return transfer.nbytes
+    return int(np.asarray(transfer).nbytes)
+
+
+def shade(transfer, light, albedo, out=None, kind=None):
+    """Outgoing radiance at every vertex: ``(albedo/pi) * transfer . light``.
+
+    Parameters
+    ----------
+    transfer : ndarray (C-contiguous, float32 or float16) or PackedTransfer
+        Transfer of incident irradiance per vertex (no albedo), C = order**2 coefficients
+        in ``prt.sh.layout`` order (i = l*(l+1) + m), in the plain form of its kind:
+        (V, C) for ``scalar`` (shared by the R, G, B channels), (V, C, 3) for
+        ``channel`` (one transfer vector per channel). A :class:`PackedTransfer` from
+        :func:`prepare` gives the same result, faster (the form to use every frame).
+    light : (C, 3) array_like, float
+        Radiance coefficients of the lighting, L_i = integral of L(w) y_i(w) dw, same
+        order as ``transfer`` (truncate or zero-pad a lighting of another order first).
+    albedo : (V, 3) or (3,) array_like, float
+        Linear-RGB diffuse albedo rho per vertex (or one for all), usually in [0, 1].
+    out : (V, 3) float32 ndarray, C-contiguous, optional
+        Where to write the result (reused across frames to avoid allocation).
+    kind : str, optional
+        The transfer kind of a plain array (:mod:`prt.kinds`); inferred from its shape
+        when None. A PackedTransfer carries its own.
+
+    Returns
+    -------
+    (V, 3) float32 ndarray
+        Outgoing radiance L_o per vertex and channel, in the environment map's units.
+
+    Raises
+    ------
+    PrtError
+        On wrong shapes, dtypes, non-contiguous transfer, or non-finite input.
+
+    Notes
+    -----
+    Finiteness of ``transfer`` and ``albedo`` is checked on the output, inside the
+    kernels as each result is stored: any NaN or Inf in a vertex's transfer or albedo
+    makes that vertex's result non-finite (Inf * 0 is NaN), so counting non-finite
+    results proves the (V, C) input clean without a second pass over it (which would
+    double the cost of this memory-bound call).
+    """
+    packed = isinstance(transfer, PackedTransfer)
+    if packed:
+        tk, data = transfer.kind, transfer.data
+        V, C = transfer.n_vertices, transfer.n_coeffs
+    else:
+        tk, data = _kind_of(transfer, kind), transfer
+        V, C = tk.check(transfer)
+        if not transfer.flags.c_contiguous:
+            raise PrtError("transfer must be C-contiguous (it is streamed in storage order);"
+                           " use np.ascontiguousarray or prt.shading.shade.prepare once, "
+                           "not per frame")
+    light = np.asarray(light, dtype=np.float64)
+    if light.shape != (C, 3):
+        raise PrtError(f"light must have shape ({C}, 3) to match the transfer's {C} "
+                       f"coefficients, got {light.shape}")
+    if not np.all(np.isfinite(light)):
+        raise PrtError("light coefficients contain NaN or Inf")
+    light = np.ascontiguousarray(light)
+    albedo = np.asarray(albedo, dtype=np.float32)
+    if albedo.shape == (3,):
+        albedo = np.broadcast_to(albedo, (V, 3))
+    if albedo.shape != (V, 3):
+        raise PrtError(f"albedo must have shape ({V}, 3) or (3,), got {albedo.shape}")
+    albedo = np.ascontiguousarray(albedo)
+    if out is None:
+        out = np.empty((V, 3), dtype=np.float32)
+    elif (not isinstance(out, np.ndarray) or out.shape != (V, 3) or out.dtype != np.float32
+          or not out.flags.c_contiguous or not out.flags.writeable):
+        raise PrtError(f"out must be a writeable C-contiguous ({V}, 3) float32 array")
+
+    bad = tk.shade(data, V, light, albedo, out, packed)
+    if bad:
+        raise PrtError(f"shading produced NaN/Inf at {bad} of {V} vertices: the transfer or "
+                       "albedo contains NaN or Inf there (corrupt transfer file?), or the "
+                       "radiance exceeds float32")
+    return out

@@ -1,0 +1,141 @@
+"""The bounce solver of interreflected transfer.
+
+T = T_0 + T_1 + ..., per colour channel c (shape (V, C, 3)), with T_0 the shadowed-style
+direct transfer and T_(b+1)(v) = integral over the directions that hit something of
+max(n . w, 0) (rho_c(h) / pi) T_b(h) dw, h the hit point, where T_b(h) and rho(h) are
+interpolated barycentrically from the hit triangle's vertices. With cosine-distributed
+directions each hit contributes (1 / S) rho T(h), so the bounce operator B (V x V, sparse,
+rows from :func:`prt.transfer.estimators.interreflected_chunk`) is built once and applied
+per bounce: T_(b+1) = B (rho_c * T_b), all three channels in one pass over B.
+"""
+
+import logging
+
+import numpy as np
+from numba import prange
+
+from prt._jit import pjit
+from prt.settings import MAX_BOUNCES
+
+log = logging.getLogger("prt")
+
+
+@pjit
+def _bounce_init_kernel(T0, rho, total, lit):
+    """total[v, 3 i + c] = T0[v, i] and lit[v, 3 i + c] = rho[v, c] T0[v, i]: the
+    direct transfer per channel, (V, 3C) float64 (channel fastest, like the output),
+    and the albedo-weighted transfer the first bounce gathers (float32)."""
+    C = T0.shape[1]
+    for v in prange(T0.shape[0]):
+        for i in range(C):
+            for c in range(3):
+                total[v, 3 * i + c] = T0[v, i]
+                lit[v, 3 * i + c] = rho[v, c] * T0[v, i]
+
+
+#: Rows per parallel task of the bounce kernel (one accumulator allocation each).
+_ROW_BLOCK = 64
+
+
+@pjit
+def _bounce_kernel(indptr, indices, data, lit, rho, active, total, lit_next, peak):
+    """One bounce of all channels through the CSR operator B (V x V).
+
+    For each row r: cur = sum_e data[e] lit[indices[e]] over (3C,) (channel c = k % 3),
+    summed in float64; on active channels total[r] += cur, lit_next[r] = rho[r, c] cur
+    (0 elsewhere) and peak[r] = (max |cur_c|, max |total_c|) per channel, (V, 2, 3),
+    for the tolerance test. ``lit`` and ``lit_next`` are float32 (the gathered rows are
+    the memory traffic; float32 rounding, 6e-8 relative per bounce, is far below the
+    Monte Carlo error), ``total`` float64. Each nonzero is read once for all 3C values;
+    blocks of rows run in parallel, each row summed in a fixed order, so the result
+    does not depend on the thread count."""
+    V, K = lit.shape
+    C = K // 3
+    for blk in prange((V + _ROW_BLOCK - 1) // _ROW_BLOCK):
+        acc = np.empty(K)  # private to the block: the compiler sees no aliasing
+        for r in range(blk * _ROW_BLOCK, min(V, (blk + 1) * _ROW_BLOCK)):
+            for k in range(K):
+                acc[k] = 0.0
+            for e in range(indptr[r], indptr[r + 1]):
+                j = indices[e]
+                wt = np.float64(data[e])
+                for k in range(K):
+                    acc[k] += wt * lit[j, k]
+            for c in range(3):
+                pc = 0.0
+                pt = 0.0
+                if active[c]:
+                    rc = rho[r, c]
+                    for i in range(C):
+                        k = 3 * i + c
+                        t = total[r, k] + acc[k]
+                        total[r, k] = t
+                        pc = max(pc, abs(acc[k]))
+                        pt = max(pt, abs(t))
+                        lit_next[r, k] = rc * acc[k]
+                else:
+                    for i in range(C):
+                        lit_next[r, 3 * i + c] = 0.0
+                peak[r, 0, c] = pc
+                peak[r, 1, c] = pt
+
+
+def assemble(rows, bounds):
+    """Concatenate per-chunk CSR rows into one (V x V) operator."""
+    nnz = sum(r[1].shape[0] for r in rows)
+    V = bounds[-1][1]
+    indptr = np.empty(V + 1, dtype=np.int64)
+    indices = np.empty(nnz, dtype=np.int32)
+    data = np.empty(nnz, dtype=np.float32)
+    at = 0
+    indptr[0] = 0
+    for (lo, hi), (ip, ix, dt) in zip(bounds, rows, strict=True):
+        n = ix.shape[0]
+        indptr[lo + 1:hi + 1] = at + ip[1:]
+        indices[at:at + n] = ix
+        data[at:at + n] = dt
+        at += n
+    return indptr, indices, data
+
+
+def bounce(T0, albedo, indptr, indices, data, bounces=None, tolerance=None):
+    """Sum of bounces per channel: (V, C, 3) float32 and the bounces applied.
+
+    T0 (V, C) float64 direct transfer, albedo (V, 3), the bounce operator B (V x V) in
+    CSR form (indptr (V+1,), indices, data float32). Either a fixed number of
+    ``bounces`` (tolerance None) or, with ``tolerance``, until a bounce adds at most that
+    fraction of the largest accumulated coefficient, per channel (at most
+    :data:`prt.settings.MAX_BOUNCES`).
+
+    The three channels are bounced together (one pass over the operator per bounce;
+    a float64 total and two float32 bounce buffers, (V, 3C) each); with a tolerance
+    each channel stops accumulating at its own convergence, exactly as if it were
+    bounced alone (channels never mix)."""
+    V, C = T0.shape
+    rho = np.ascontiguousarray(albedo, dtype=np.float64)
+    total = np.empty((V, 3 * C))
+    lit = np.empty((V, 3 * C), dtype=np.float32)
+    nxt = np.empty((V, 3 * C), dtype=np.float32)
+    peak = np.empty((V, 2, 3))
+    _bounce_init_kernel(np.ascontiguousarray(T0), rho, total, lit)
+    active = np.ones(3, dtype=np.bool_)
+    done = np.zeros(3, dtype=np.int64)  # bounces applied per channel
+    b = 0
+    while np.any(active) and (tolerance is not None or b < bounces):
+        _bounce_kernel(indptr, indices, data, lit, rho, active, total, nxt, peak)
+        lit, nxt = nxt, lit
+        b += 1
+        done[active] = b
+        if tolerance is None:
+            continue
+        cur_max, total_max = peak.max(axis=0)
+        for c in range(3):
+            if not active[c]:
+                continue
+            if cur_max[c] <= tolerance * max(total_max[c], 1e-300):
+                active[c] = False
+            elif b >= MAX_BOUNCES:
+                log.warning("interreflection did not reach tolerance %g in %d bounces "
+                            "(channel %d)", tolerance, MAX_BOUNCES, c)
+                active[c] = False
+    return total.reshape(V, C, 3).astype(np.float32), int(done.max())

@@ -1,0 +1,51 @@
+"""Executors: where the chunk estimators run.
+
+An executor takes a top-level estimator ``fn``, the arguments every task shares (the
+geometry and settings, sent once) and the per-task arguments, and yields
+``(task index, result)`` as tasks finish, in any order. :class:`ThreadExecutor` runs them
+on a thread pool (every kernel and Embree release the GIL), with a bounded window of
+tasks in flight so memory stays flat however many chunks there are. Other executors
+(processes, a cluster) implement the same :meth:`Executor.run`.
+"""
+
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+from prt.geometry.raycast import default_threads
+from prt.settings import positive_int
+
+
+class Executor:
+    """The interface: ``run(fn, shared, tasks)`` yields (i, fn(*shared, *tasks[i]))."""
+
+    def run(self, fn, shared, tasks):
+        raise NotImplementedError
+
+
+class ThreadExecutor(Executor):
+    """Tasks on ``threads`` worker threads (default: all CPUs), at most 2 per thread in
+    flight. Closing the iterator early (an exception, Ctrl-C in a progress callback)
+    cancels what has not started and waits for what has."""
+
+    def __init__(self, threads=None):
+        self.threads = default_threads() if threads is None else positive_int(threads, "threads")
+
+    def run(self, fn, shared, tasks):
+        pool = ThreadPoolExecutor(self.threads, thread_name_prefix="prt-transfer")
+        try:
+            pending = {}
+            it = iter(range(len(tasks)))
+            for i in it:
+                pending[pool.submit(fn, *shared, *tasks[i])] = i
+                if len(pending) >= 2 * self.threads:
+                    break
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = pending.pop(fut)
+                    result = fut.result()
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        pending[pool.submit(fn, *shared, *tasks[nxt])] = nxt
+                    yield i, result
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)

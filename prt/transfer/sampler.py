@@ -1,0 +1,158 @@
+"""Per-vertex sampling and projection: the rays a vertex casts and the SH projection of
+what they see (numba kernels), and the closed-form unshadowed transfer.
+
+Directions are cosine-distributed (pdf cos / pi), so each sample of integral V cos y_i dw
+contributes (pi / S) V y_i. Vertex v's directions are one of
+:data:`prt.constants.N_BASE_SETS` shifted Fibonacci lattices in the local frame, turned
+about n by a per-vertex angle (:mod:`prt.geometry.sampling`). The projection integrates
+the minority set of each vertex: when at most half its rays are blocked,
+T = T_unshadowed - (pi / S) sum over blocked y(w) (the exact cosine lobe as a control
+variate: a vertex that sees the whole sky gets the closed form exactly); otherwise
+T = (pi / S) sum over free y(w) (a vertex that sees nothing gets exactly zero). Both are
+unbiased; they differ by the quadrature error of the unshadowed integral, O(1/S) for
+these stratified sets. The basis is evaluated (:func:`prt.sh.basis.eval_into`) only for
+the minority rays, so the projection costs far less than the ray casting.
+"""
+
+import functools
+import math
+
+import numpy as np
+
+from prt._jit import jit
+from prt.constants import N_BASE_SETS
+from prt.errors import PrtError
+from prt.geometry.sampling import base_sets, vertex_set_into
+from prt.settings import TransferSettings
+from prt.sh import zonal
+from prt.sh.basis import eval_into  # numba-callable basis kernel
+from prt.sh.layout import check_order
+
+
+@jit
+def _rays_kernel(P, N, eps, lo, hi, base, seed, O, D, R, J):
+    """Origins O and directions D (float32, ((hi-lo)*S, 3)) of vertices lo..hi-1; R
+    ((hi-lo), 3, 3) and J ((hi-lo),) receive each vertex's frame and base-set index."""
+    S = base.shape[1]
+    n_sets = base.shape[0]
+    for b in range(hi - lo):
+        v = lo + b
+        nx, ny, nz = N[v, 0], N[v, 1], N[v, 2]
+        j = vertex_set_into(seed, v, nx, ny, nz, n_sets, R[b])
+        J[b] = j
+        ox = P[v, 0] + eps[v] * nx
+        oy = P[v, 1] + eps[v] * ny
+        oz = P[v, 2] + eps[v] * nz
+        for k in range(S):
+            r = b * S + k
+            lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
+            O[r, 0] = ox
+            O[r, 1] = oy
+            O[r, 2] = oz
+            D[r, 0] = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
+            D[r, 1] = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
+            D[r, 2] = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+
+
+@jit
+def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
+    """SH projection of each vertex's samples (B = out.shape[0] vertices, S each).
+
+    Integrates the minority set: with few blocked rays, out = lam_l y_lm(n) - scale *
+    sum over blocked y(w) (the closed-form cosine lobe about ``normals[b]``, Funk–Hecke
+    eigenvalues ``lam`` (order,), as a control variate: exact when nothing is
+    blocked); otherwise out =
+    scale * sum over free y(w) (exactly zero when everything is blocked). Directions
+    w = R[b] base[J[b], k] are rebuilt in float64. ``control`` False forces the plain
+    free-ray sum (used to measure the quadrature error alone).
+    """
+    S = base.shape[1]
+    C = order * order
+    y = np.empty(C)
+    for b in range(out.shape[0]):
+        n_blocked = 0
+        for k in range(S):
+            if not free[b * S + k]:
+                n_blocked += 1
+        use_blocked = control and 2 * n_blocked <= S
+        sign = -scale if use_blocked else scale
+        if use_blocked:
+            eval_into(normals[b, 0], normals[b, 1], normals[b, 2], order, y)
+            for l in range(order):
+                for i in range(l * l, (l + 1) * (l + 1)):
+                    out[b, i] = lam[l] * y[i]
+        else:
+            for i in range(C):
+                out[b, i] = 0.0
+        j = J[b]
+        for k in range(S):
+            if free[b * S + k] == use_blocked:
+                continue
+            lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
+            x = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
+            yy = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
+            z = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+            eval_into(x, yy, z, order, y)
+            for i in range(C):
+                out[b, i] += sign * y[i]
+
+
+def unshadowed(normals, order):
+    """Closed-form unshadowed transfer lambda_l y_lm(n), (V, C) float64."""
+    order = check_order(order)
+    return zonal.directional(zonal.clamped_cosine(order), np.asarray(normals, np.float64))
+
+
+class Sampler:
+    """The base direction sets for one (samples, order) and the per-chunk kernels."""
+
+    def __init__(self, samples, order):
+        self.samples = samples
+        self.order = order
+        self.base = base_sets(samples, N_BASE_SETS)
+        self.lam = zonal.clamped_cosine(order)
+
+    def rays(self, P, N, eps, lo, hi, seed):
+        """Ray origins O and directions D ((hi-lo)*S, 3) float32 of vertices lo..hi-1
+        (origins P + eps N), each vertex's frame R (hi-lo, 3, 3) and base set J."""
+        B, S = hi - lo, self.samples
+        O = np.empty((B * S, 3), dtype=np.float32)
+        D = np.empty((B * S, 3), dtype=np.float32)
+        R = np.empty((B, 3, 3))
+        J = np.empty(B, dtype=np.int64)
+        _rays_kernel(P, N, eps, lo, hi, self.base, seed, O, D, R, J)
+        return O, D, R, J
+
+    def project(self, free, R, J, normals):
+        """(B, C) transfer of B vertices with unit ``normals`` (B, 3) from ``free``."""
+        out = np.empty((R.shape[0], self.order * self.order))
+        _project_kernel(free, self.base, J, R, normals, self.lam, True, self.order,
+                        math.pi / self.samples, out)
+        return out
+
+
+def unshadowed_mc(normals, order, samples, seed=0):
+    """Monte Carlo unshadowed transfer with the precompute's own directions, (V, C).
+
+    The same sampler and projection as the shadowed mode with every ray unblocked:
+    comparing it with :func:`unshadowed` measures the quadrature error alone.
+    """
+    N = np.ascontiguousarray(normals, dtype=np.float64)
+    if N.ndim != 2 or N.shape[1] != 3:
+        raise PrtError(f"normals must have shape (V, 3), got {N.shape}")
+    st = TransferSettings(order=order, mode="unshadowed", samples=samples, seed=seed)
+    order, samples, seed = st.order, st.samples, st.seed
+    smp = sampler(samples, order)
+    V = N.shape[0]
+    _, _, R, J = smp.rays(np.zeros_like(N), N, np.zeros(V), 0, V, seed)
+    # every ray free, no control variate: the plain estimate (pi/S) sum y(w)
+    out = np.empty((V, order * order))
+    _project_kernel(np.ones(V * samples, dtype=np.bool_), smp.base, J, R, N, smp.lam, False,
+                    order, math.pi / samples, out)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def sampler(samples, order):
+    """The :class:`Sampler` of (samples, order), built once per process."""
+    return Sampler(samples, order)
