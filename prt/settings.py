@@ -38,6 +38,10 @@ DEFAULT_TOLERANCE = 1e-4
 #: rho >= 1 loops (1e9 bounces would run for days).
 MAX_BOUNCES = 10000
 
+#: Highest order accepted by the public functions. The recurrence itself is stable far
+#: beyond this; the limit exists to catch absurd requests (C = order**2 per direction).
+MAX_ORDER = 64
+
 #: Seeds are 63-bit non-negative integers (they feed a 64-bit hash).
 MAX_SEED = 2**63 - 1
 
@@ -69,18 +73,21 @@ def _integer(value, param, what):
 
 def positive_int(value, param, limit=None):
     """``value`` as an int >= 1 (and <= ``limit``); ParamError naming ``param``."""
-    what = "a positive integer" if limit is None else f"an integer in 1..{limit}"
-    v = _integer(value, param, what)
-    if v < 1 or (limit is not None and v > limit):
-        raise ParamError(param, f"must be {what}, got {value!r}")
-    return v
+    return _int_in(value, param, 1, limit)
 
 
 def nonneg_int(value, param, limit=None):
     """``value`` as an int >= 0 (and <= ``limit``); ParamError naming ``param``."""
-    what = "a non-negative integer" if limit is None else f"an integer in 0..{limit}"
+    return _int_in(value, param, 0, limit)
+
+
+def _int_in(value, param, low, limit):
+    if limit is not None:
+        what = f"an integer in {low}..{limit}"
+    else:
+        what = "a positive integer" if low == 1 else "a non-negative integer"
     v = _integer(value, param, what)
-    if v < 0 or (limit is not None and v > limit):
+    if v < low or (limit is not None and v > limit):
         raise ParamError(param, f"must be {what}, got {value!r}")
     return v
 
@@ -95,6 +102,20 @@ def positive_float(value, param, limit=None):
     if not (v > 0.0 and math.isfinite(v)) or (limit is not None and v > limit):
         raise ParamError(param, f"must be {what}, got {value!r}")
     return v
+
+
+def check_order(order, name: str = "order") -> int:
+    """Validate an SH order n (bands 0 .. n-1, n*n coefficients), 1 .. MAX_ORDER, as int.
+
+    Raises :class:`prt.errors.ParamError` naming the parameter ``name``.
+    """
+    try:
+        o = int(order)
+    except (TypeError, ValueError):
+        raise ParamError(name, f"must be an integer, got {order!r}") from None
+    if o != order or not (1 <= o <= MAX_ORDER):
+        raise ParamError(name, f"must be an integer in 1..{MAX_ORDER}, got {order!r}")
+    return o
 
 
 def check_seed(seed, param="seed"):
@@ -148,8 +169,6 @@ class TransferSettings:
     seed: int = 0
 
     def __post_init__(self):
-        from prt.sh.layout import check_order  # numba-free
-
         def put(name, value):
             object.__setattr__(self, name, value)
 

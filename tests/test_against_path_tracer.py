@@ -1,4 +1,4 @@
-"""The whole PRT pipeline against an independent path tracer (tests/reference_tracer.py).
+"""The whole PRT pipeline against an independent path tracer (support.reference_tracer).
 
 The lighting is a positive polynomial of degree 2 in the direction, so it is exactly
 band-limited to order 3: then sum_i T_i L_i equals the integral of L V cos for *any*
@@ -14,8 +14,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import trimesh
-from helpers import gauss_sphere
-from reference_tracer import ReferenceTracer
+from support import gauss_sphere
+from support.reference_tracer import ReferenceTracer
 
 from prt import sh
 from prt.geometry import mesh as meshmod

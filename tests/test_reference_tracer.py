@@ -1,10 +1,12 @@
-"""Test the test oracle first: the independent path tracer against closed forms."""
+"""Test the test oracle first: the independent path tracer (support.reference_tracer)
+against closed forms."""
 
 import math
 
 import numpy as np
 import trimesh
-from reference_tracer import ReferenceTracer
+from support import integrating_sphere
+from support.reference_tracer import ReferenceTracer
 
 
 def white(d):
@@ -34,20 +36,16 @@ def test_integrating_sphere_geometric_series():
     radiance 1: after k bounces the wall radiance is rho f sum_{j<=k} (rho (1-f))^j."""
     rho, cap = 0.7, math.radians(60)  # opening: a polar cap of half-angle 60 degrees
     f = (1 - math.cos(cap)) / 2
-    s = trimesh.creation.icosphere(4, radius=1.0)
-    full_area = s.area
-    c = s.triangles_center
-    keep = c[:, 1] < math.cos(cap)  # remove the faces of the cap around +Y
-    s.update_faces(keep)
-    inward = s.faces[:, ::-1]  # the wall is seen from inside: wind it inward
-    tr = ReferenceTracer(s.vertices, inward, np.full((len(s.faces), 3), rho))
+    # the faces of the cap around +Y removed, the wall wound inward (it is seen from
+    # inside); the tessellated opening differs from the ideal cap: f_mesh is its true
+    # fraction of the sphere's area
+    v, inward, f_mesh, _ = integrating_sphere(cut=math.cos(cap), subdivisions=4)
+    tr = ReferenceTracer(v, inward, np.full((len(inward), 3), rho))
     # the outward winding is the back side: single-sided, it reflects nothing
-    dark = ReferenceTracer(s.vertices, s.faces, np.full((len(s.faces), 3), rho))
+    dark = ReferenceTracer(v, inward[:, ::-1], np.full((len(inward), 3), rho))
     # interior points on the bottom of the wall, normals pointing inward
     p = np.array([[0.0, -0.999, 0.0], [0.5, -0.86, 0.0]])
     n = -p / np.linalg.norm(p, axis=1, keepdims=True)
-    # the tessellated opening differs from the ideal cap; measure its true fraction
-    f_mesh = 1 - s.area / full_area
     for k in (0, 1, 3):
         L = tr.radiance(p, n, np.full((2, 3), rho), white, 20000, k, seed=k)
         expect = rho * f_mesh * sum((rho * (1 - f_mesh)) ** j for j in range(k + 1))

@@ -35,6 +35,26 @@ def test_goldens_are_small():
     assert not big, f"goldens over {MAX_GOLDEN} bytes: {big}"
 
 
+def test_no_test_module_imports_another():
+    """Tests share code through tests/support only (pytest's prepend import mode puts
+    tests/ on sys.path for it): importing a test module from another, or from a tool,
+    ties the two files together and collects the imported module's tests twice."""
+    import ast
+
+    found = []
+    for path in sorted([*(ROOT / "tests").rglob("*.py"), *(ROOT / "tools").glob("*.py")]):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names = [node.module]
+            else:
+                continue
+            found += [f"{path.relative_to(ROOT)}:{node.lineno}: imports {n}" for n in names
+                      if n.split(".")[0].startswith("test_") or n.split(".")[0] == "conftest"]
+    assert not found, found
+
+
 def test_ruff_is_clean():
     """The strict lint settings of pyproject.toml (print only in the CLI and tools)."""
     import shutil

@@ -5,21 +5,24 @@ Stages (issue 7):
 * ``compile`` — numba compile time of each kernel family from an empty cache, measured in
   a subprocess (first call minus a warm call on tiny inputs); every other stage runs on
   the warm on-disk cache.
-* ``sh`` — SH basis evaluation (``prt.sh.evaluate``), directions/s at orders 3, 5, 10;
+* ``sh`` — SH basis evaluation (``prt.sh.basis.evaluate``), directions/s at orders 3, 5, 10;
   baseline: writing the same (N, C) float64 output array (the memory floor of the call).
-* ``project`` — lighting projection (``prt.envmap.project``) of 1024x512 and 4096x2048
+* ``project`` — lighting projection (``prt.lighting.envmap.project``) of 1024x512 and 4096x2048
   lat-long maps at orders 3, 5, 10, in ms; baseline: one streaming read of the pixels.
-* ``precompute`` — shadowed and interreflected transfer (``prt.transfer.compute``) on the
-  full-resolution Stanford bunny at 256 samples per vertex, in rays/s, beside raw embreex
-  OCCLUDED and INTERSECT throughput on the same rays (the precompute's own per-vertex
-  directions and ray origins), cast from the same number of threads, in the same run.
-* ``shade`` — ``prt.shade.shade`` at 100k and 1M vertices, order 5, scalar and per-channel
-  transfer, float32 and float16, on the plain array and on its packed form
-  (``prt.shade.prepare``, what a relit frame uses): ms per frame and bytes/s over the
+* ``precompute`` — shadowed and interreflected (2 bounces) transfer
+  (``prt.transfer.compute.compute``) on the full-resolution Stanford bunny at 256 samples
+  per vertex, in rays/s, beside raw embreex OCCLUDED and INTERSECT throughput on the same
+  rays (the precompute's own per-vertex directions and ray origins,
+  ``prt.transfer.plan.vertex_rays``), cast from the same number of threads, in the same
+  run.
+* ``shade`` — ``prt.shading.shade.shade`` at 100k and 1M vertices, order 5, scalar and
+  per-channel transfer, float32 and float16, on the plain array and on its packed form
+  (``prt.shading.shade.prepare``, what a relit frame uses): ms per frame and bytes/s over the
   transfer array, paired run by run with a parallel streaming read of the same bytes; and
   the packing time (once per load).
 * ``relight`` — frames/s of a 512x512 frame of the bunny at order 5 (shade + interpolate at
-  the visibility buffer), with and without PNG encoding; baseline: the shade alone.
+  the visibility buffer, ``prt.render.renderer.Renderer.frame``), with and without PNG
+  encoding; baseline: the shade alone.
 
 How it measures: every figure is the median of ``--repeat`` runs after one warm-up call.
 The warm-up call of each numba-compiled function includes its compilation (or the load of
@@ -148,12 +151,13 @@ _COMPILE_PROBE = r"""
 import json, sys, time
 import numpy as np
 t0 = time.perf_counter()
-from prt import sh
 from prt.geometry import camera
 from prt.lighting import envmap
-from prt.shading import shade
-from prt.transfer import compute as transfer
 from prt.render.renderer import Renderer
+from prt.settings import TransferSettings
+from prt.sh import basis
+from prt.shading import shade
+from prt.transfer.compute import compute
 from types import SimpleNamespace
 out = {"import": time.perf_counter() - t0}
 
@@ -162,7 +166,7 @@ def twice(name, fn):
     out[name] = (t1 - t0) - (t2 - t1)   # first call minus a warm call: the compile
 
 d = np.random.default_rng(0).normal(size=(64, 3)); d /= np.linalg.norm(d, axis=1)[:, None]
-twice("sh.evaluate", lambda: sh.evaluate(d, 5))
+twice("sh.evaluate", lambda: basis.evaluate(d, 5))
 env = envmap.from_array(np.ones((16, 32, 3), np.float32), "latlong")
 twice("envmap.project", lambda: envmap.project(env, 5))
 # a tetrahedron: the smallest closed mesh
@@ -171,9 +175,10 @@ F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
 N = P - P.mean(0); N /= np.linalg.norm(N, axis=1)[:, None]
 m = SimpleNamespace(positions=P, normals=N, faces=F, albedo=np.full((4, 3), 0.5),
                     double_sided=np.zeros(4, bool))
-twice("transfer shadowed", lambda: transfer.compute(m, 5, "shadowed", samples=16))
-twice("transfer interreflected",
-      lambda: transfer.compute(m, 5, "interreflected", samples=16, bounces=1))
+twice("transfer shadowed",
+      lambda: compute(m, TransferSettings(order=5, mode="shadowed", samples=16)))
+twice("transfer interreflected", lambda: compute(
+    m, TransferSettings(order=5, mode="interreflected", samples=16, bounces=1)))
 T = np.ones((4, 25), np.float32)
 twice("shade", lambda: shade.shade(T, np.ones((25, 3)), np.ones(3)))
 twice("shade packed", lambda: shade.shade(shade.prepare(T), np.ones((25, 3)), np.ones(3)))
@@ -203,7 +208,7 @@ def bench_compile(rep, quick, repeat):
 
 
 def bench_sh(rep, quick, repeat):
-    from prt import sh
+    from prt.sh import basis
 
     big = np.random.default_rng(0).normal(size=(65_536 if quick else 1_048_576, 3))
     big /= np.linalg.norm(big, axis=1, keepdims=True)
@@ -212,7 +217,7 @@ def bench_sh(rep, quick, repeat):
         # (N, 100) float64 output near 200 MB.
         dirs = big if order < 10 else big[: len(big) // 4]
         n = len(dirs)
-        med, first, runs = timed(lambda o=order, d=dirs: sh.evaluate(d, o), repeat)
+        med, first, runs = timed(lambda o=order, d=dirs: basis.evaluate(d, o), repeat)
         out = np.empty((n, order * order))
         base, _, _ = timed(lambda out=out: out.fill(1.0), repeat)
         rep.add("sh", f"evaluate order {order}, N={n}", n / med, "dirs/s", n / base,
@@ -283,14 +288,16 @@ def _bunny(quick):
 
 def bench_precompute(rep, quick, repeat):
     from prt.geometry.raycast import default_threads
-    from prt.transfer import compute as transfer
+    from prt.settings import TransferSettings
+    from prt.transfer import plan
+    from prt.transfer.compute import compute
 
     path, bunny = _bunny(quick)
     samples = 64 if quick else 256
     V = len(bunny.positions)
     threads = default_threads()
     # The exact float32 rays the precompute casts (same directions, same origin offsets).
-    origins, dirs = transfer.vertex_rays(bunny, 0, V, samples, seed=0)
+    origins, dirs = plan.vertex_rays(bunny, 0, V, samples, seed=0)
     n_rays = len(origins)
     emb = _embree_scene(bunny.positions, bunny.faces)
     name = f"{path.name}, V={V}, {samples} rays/vertex"
@@ -298,10 +305,11 @@ def bench_precompute(rep, quick, repeat):
     queries = {"shadowed": ("OCCLUDED", "raw OCCLUDED"),
                "interreflected": ("INTERSECT", "raw INTERSECT")}
     for mode, (query, base_name) in queries.items():
+        settings = TransferSettings(order=5, mode=mode, samples=samples, seed=0,
+                                    bounces=2 if mode == "interreflected" else None)
         raw, med, first, rr, ratio = paired(
             lambda q=query: _cast(emb, origins, dirs, q, threads),
-            lambda mode=mode: transfer.compute(bunny, order=5, mode=mode, samples=samples,
-                                               bounces=2, seed=0, threads=threads), runs)
+            lambda s=settings: compute(bunny, s, threads=threads), runs)
         rep.add("precompute", f"raw embreex {query} ({name})", n_rays / raw, "rays/s",
                 median_s=raw)
         rep.add("precompute", f"{mode} order 5 ({name})", n_rays / med, "rays/s",
@@ -375,12 +383,13 @@ def bench_relight(rep, quick, repeat):
     from prt.geometry import camera
     from prt.render import image
     from prt.render.renderer import Renderer
-    from prt.transfer import compute as transfer
+    from prt.settings import TransferSettings
+    from prt.transfer.compute import compute
 
     path, bunny = _bunny(quick)
     size = 256 if quick else 512
     # Closed-form (unshadowed) transfer: a frame's cost does not depend on the values.
-    T = transfer.compute(bunny, order=5, mode="unshadowed").coeffs
+    T = compute(bunny, TransferSettings(order=5, mode="unshadowed")).coeffs
     p = bunny.positions
     centre = (p.min(0) + p.max(0)) / 2
     extent = float(np.linalg.norm(p.max(0) - p.min(0)))

@@ -17,7 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-import test_render_golden as golden  # noqa: E402
+from support import golden  # noqa: E402
 
 from prt.io import exr  # noqa: E402
 from prt.render import image  # noqa: E402

@@ -39,18 +39,24 @@ _AUTO_PERCENTILE = 99.0
 _AUTO_WHITE = 0.7
 
 
+#: ``prt demo --help``: the help line, the description and the examples.
+USAGE = """precompute, render and relight the bunny scene
+
+Run the whole pipeline on a shipped scene: precompute the unshadowed, shadowed and
+interreflected transfer (cached by scene hash in OUT/cache), render the three modes and
+a labelled comparison sheet, and render a relighting animation (the lighting spun once
+around +Y). Prints where every output is.
+
+examples:
+  prt demo
+  prt demo --scene scenes/cornell.toml -o out/cornell-demo
+  prt demo --samples 1024 --frames 120 --size 512x512
+  prt demo --size 96x96 --samples 32 --frames 4   # a quick smoke test
+"""
+
+
 def register(subparsers):
-    p = add_command(
-        subparsers, "demo", help="precompute, render and relight the bunny scene",
-        description="Run the whole pipeline on a shipped scene: precompute the unshadowed, "
-                    "shadowed and interreflected transfer (cached by scene hash in "
-                    "OUT/cache), render the three modes and a labelled comparison sheet, and "
-                    "render a relighting animation (the lighting spun once around +Y). "
-                    "Prints where every output is.",
-        examples=["prt demo",
-                  "prt demo --scene scenes/cornell.toml -o out/cornell-demo",
-                  "prt demo --samples 1024 --frames 120 --size 512x512",
-                  "prt demo --size 96x96 --samples 32 --frames 4   # a quick smoke test"])
+    p = add_command(subparsers, "demo", USAGE)
     p.add_argument("--scene", default=None, metavar="SCENE.toml",
                    help="scene file (default: scenes/bunny.toml of the prt checkout)")
     p.add_argument("-o", "--output", default="out", metavar="DIR",

@@ -18,26 +18,29 @@ from prt.lighting import envmap, projection
 from prt.lighting import light as lighting
 from prt.lighting.layout import latlong_directions
 from prt.render import image
-from prt.settings import LAYOUTS
+from prt.settings import LAYOUTS, MAX_ORDER, check_order
 from prt.sh import window as windows
-from prt.sh.layout import MAX_ORDER, check_order
 
 log = logging.getLogger("prt")
 
 
+#: ``prt light --help``: the help line, the description and the examples.
+USAGE = """project an HDR environment map to SH lighting (JSON)
+
+Project a lat-long or angular HDR environment map (OpenEXR or Radiance .hdr) onto real
+spherical harmonics and write the radiance coefficients with their metadata as JSON.
+Rotations are applied in SH space.
+
+examples:
+  prt light grace.exr --order 5 -o grace.json
+  prt light grace.exr --order 3 -o grace.json   # also prints a three.js block
+  prt light probe.hdr --layout angular --rotate euler:0,90,0 --window hann -o p.json
+  prt light sky.exr --order 9 --window auto -o sky.json --preview sky.png
+"""
+
+
 def register(subparsers):
-    p = add_command(
-        subparsers, "light",
-        help="project an HDR environment map to SH lighting (JSON)",
-        description="Project a lat-long or angular HDR environment map (OpenEXR or Radiance "
-                    ".hdr) onto real spherical harmonics and write the radiance coefficients "
-                    "with their metadata as JSON. Rotations are applied in SH space.",
-        examples=[
-            "prt light grace.exr --order 5 -o grace.json",
-            "prt light grace.exr --order 3 -o grace.json   # also prints a three.js block",
-            "prt light probe.hdr --layout angular --rotate euler:0,90,0 --window hann -o p.json",
-            "prt light sky.exr --order 9 --window auto -o sky.json --preview sky.png",
-        ])
+    p = add_command(subparsers, "light", USAGE)
     p.add_argument("map", metavar="MAP", help="environment map (.exr or .hdr)")
     p.add_argument("--order", type=int, default=5,
                    help=f"SH order n (bands 0..n-1, n*n coefficients), 1..{MAX_ORDER}")
@@ -67,7 +70,7 @@ def register(subparsers):
 
 
 def run(args):
-    order = check_order(args.order, "--order")
+    order = check_order(args.order)
     kind, param = windows.parse(args.window)
     q = None
     if args.rotate is not None:

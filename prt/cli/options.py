@@ -29,15 +29,20 @@ def common_parent() -> argparse.ArgumentParser:
     return p
 
 
-def add_command(subparsers, name, help, description, examples):
-    """Create a subcommand parser with the shared flags, formatter and an examples epilog.
+def add_command(subparsers, name, usage):
+    """Create a subcommand parser with the shared flags and formatter.
 
-    The parser is its own default ``parser`` (so the dispatcher can name the flag of a
-    parameter the library complains about, :func:`flag_of`)."""
+    ``usage`` is the text ``prt NAME --help`` shows, as it shows it: the one-line help
+    (also listed by ``prt --help``), a blank line, the description, and an ``examples:``
+    section that becomes the epilog. The parser is its own default ``parser`` (so the
+    dispatcher can name the flag of a parameter the library complains about,
+    :func:`flag_of`).
+    """
+    head, _, examples = usage.partition("\nexamples:\n")
+    help, _, description = head.partition("\n\n")
     p = subparsers.add_parser(
-        name, help=help, description=description, parents=[common_parent()],
-        formatter_class=Formatter, epilog="examples:\n" + "\n".join(f"  {e}" for e in examples),
-    )
+        name, help=help.strip(), description=description.strip(), parents=[common_parent()],
+        formatter_class=Formatter, epilog="examples:\n" + examples.rstrip())
     p.set_defaults(parser=p)
     return p
 

@@ -21,16 +21,22 @@ from prt.transfer.executor import ThreadExecutor
 log = logging.getLogger("prt")
 
 
+#: ``prt precompute --help``: the help line, the description and the examples.
+USAGE = """compute per-vertex SH transfer of a scene
+
+Compute the per-vertex spherical-harmonics transfer of a TOML scene (unshadowed,
+shadowed or interreflected) and write it to a .npz file. Options given here override the
+scene's [transfer] table.
+
+examples:
+  prt precompute scenes/bunny.toml -o out/bunny.npz
+  prt precompute scenes/cornell.toml -o out/cornell.npz --samples 512 --bounces 3
+  prt precompute scenes/bunny.toml -o out/bunny.npz --resume
+"""
+
+
 def register(subparsers):
-    p = add_command(
-        subparsers, "precompute", help="compute per-vertex SH transfer of a scene",
-        description="Compute the per-vertex spherical-harmonics transfer of a TOML scene "
-                    "(unshadowed, shadowed or interreflected) and write it to a .npz file. "
-                    "Options given here override the scene's [transfer] table.",
-        examples=["prt precompute scenes/bunny.toml -o out/bunny.npz",
-                  "prt precompute scenes/cornell.toml -o out/cornell.npz --samples 512 "
-                  "--bounces 3",
-                  "prt precompute scenes/bunny.toml -o out/bunny.npz --resume"])
+    p = add_command(subparsers, "precompute", USAGE)
     p.add_argument("scene", help="scene file (.toml)")
     p.add_argument("-o", "--output", required=True, help="transfer file to write (.npz)")
     p.add_argument("--order", type=int, help="SH order n (n*n coefficients); scene default")

@@ -6,29 +6,30 @@ cross-fades them linearly, then shades and resolves the visibility buffer traced
 Per-frame shading and image times and the frames per second are reported.
 """
 
-import logging
-
 import numpy as np
 
 from prt.cli import view
 from prt.cli.options import add_command
-from prt.errors import PrtError
+from prt.settings import MAX_FPS, MAX_FRAMES, positive_float, positive_int
 
-log = logging.getLogger("prt")
+#: ``prt relight --help``: the help line, the description and the examples.
+USAGE = r"""animate rotating / cross-fading lighting
+
+Relight a precomputed scene over an animation: the lighting turns (--spin about an axis,
+or slerp through --keys orientations) and cross-fades between several environment maps
+in SH coefficient space. Writes frame_0000.png ... and animation.gif into the output
+folder and reports per-frame shading and image times and the frame rate.
+
+examples:
+  prt relight scenes/bunny.toml -t out/bunny.npz --envmap grace.exr --frames 120 \
+      --spin y -o out/frames/
+  prt relight scenes/bunny.toml -t out/bunny.npz --envmap a.exr b.exr --frames 60 \
+      --keys euler:0,0,0 euler:0,90,0 euler:30,180,0 -o out/fade/
+"""
 
 
 def register(subparsers):
-    p = add_command(
-        subparsers, "relight", help="animate rotating / cross-fading lighting",
-        description="Relight a precomputed scene over an animation: the lighting turns "
-                    "(--spin about an axis, or slerp through --keys orientations) and "
-                    "cross-fades between several environment maps in SH coefficient space. "
-                    "Writes frame_0000.png ... and animation.gif into the output folder and "
-                    "reports per-frame shading and image times and the frame rate.",
-        examples=["prt relight scenes/bunny.toml -t out/bunny.npz --envmap grace.exr "
-                  "--frames 120 --spin y -o out/frames/",
-                  "prt relight scenes/bunny.toml -t out/bunny.npz --envmap a.exr b.exr "
-                  "--frames 60 --keys euler:0,0,0 euler:0,90,0 euler:30,180,0 -o out/fade/"])
+    p = add_command(subparsers, "relight", USAGE)
     view.add_view_options(p)
     p.add_argument("--envmap", nargs="+", metavar="MAP", default=None,
                    help="one or more environment maps, cross-faded in order; default: the "
@@ -53,10 +54,8 @@ def run(args):
     from prt.lighting import envmap
     from prt.render import relight
 
-    if args.frames < 1 or args.frames > 100000:
-        raise PrtError(f"--frames must be in 1..100000, got {args.frames}")
-    if not (0 < args.fps <= 100):
-        raise PrtError(f"--fps must be in (0, 100], got {args.fps}")
+    positive_int(args.frames, "frames", MAX_FRAMES)
+    positive_float(args.fps, "fps", MAX_FPS)
     if args.keys is not None:
         keys = [rotation.parse(k) for k in args.keys]
         orientations = relight.key_orientations(keys, args.frames)

@@ -16,18 +16,25 @@ log = logging.getLogger("prt")
 
 
 
+#: ``prt render --help``: the help line, the description and the examples.
+USAGE = r"""render an image of a precomputed scene
+
+Render a precomputed scene (prt precompute) under an HDR environment map: the map is
+projected to SH at the transfer's order, rotated in SH space, and dotted with each
+vertex's transfer. PNG output is exposed, tone mapped and sRGB-encoded; EXR output is
+linear float32 radiance.
+
+examples:
+  prt render scenes/bunny.toml --transfer out/bunny.npz -o out/bunny.png
+  prt render scenes/bunny.toml -t out/bunny.npz -o out/bunny.exr --envmap grace.exr \
+      --rotate euler:0,90,0
+  prt render scenes/bunny.toml -t out/bunny.npz -o b.png --size 128x96 --exposure -1 \
+      --tonemap aces --background sh
+"""
+
+
 def register(subparsers):
-    p = add_command(
-        subparsers, "render", help="render an image of a precomputed scene",
-        description="Render a precomputed scene (prt precompute) under an HDR environment map: "
-                    "the map is projected to SH at the transfer's order, rotated in SH space, "
-                    "and dotted with each vertex's transfer. PNG output is exposed, tone "
-                    "mapped and sRGB-encoded; EXR output is linear float32 radiance.",
-        examples=["prt render scenes/bunny.toml --transfer out/bunny.npz -o out/bunny.png",
-                  "prt render scenes/bunny.toml -t out/bunny.npz -o out/bunny.exr "
-                  "--envmap grace.exr --rotate euler:0,90,0",
-                  "prt render scenes/bunny.toml -t out/bunny.npz -o b.png --size 128x96 "
-                  "--exposure -1 --tonemap aces --background sh"])
+    p = add_command(subparsers, "render", USAGE)
     view.add_view_options(p)
     p.add_argument("--envmap", metavar="MAP", default=None,
                    help="environment map (.exr/.hdr) instead of the scene's")

@@ -11,9 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prt.errors import PrtError
-
-#: Largest image side in pixels (the same bound as ``--size``).
-MAX_SIZE = 16384
+from prt.settings import MAX_IMAGE_SIDE, positive_int
 
 
 @dataclass(frozen=True)
@@ -42,10 +40,10 @@ class Camera:
             object.__setattr__(self, name, tuple(float(c) for c in v))
         if not (0.0 < float(self.vfov) < 180.0):
             raise PrtError(f"camera vfov must be in (0, 180) degrees, got {self.vfov}")
-        if not (1 <= int(self.width) <= MAX_SIZE and 1 <= int(self.height) <= MAX_SIZE):
+        if not (1 <= int(self.width) <= MAX_IMAGE_SIDE and 1 <= int(self.height) <= MAX_IMAGE_SIDE):
             # the upper bound is --size's: a typo like 1000000 would otherwise ask for
             # terabytes of rays and die in numpy instead of saying why
-            raise PrtError(f"camera size must be 1..{MAX_SIZE} pixels each, got "
+            raise PrtError(f"camera size must be 1..{MAX_IMAGE_SIDE} pixels each, got "
                            f"{self.width}x{self.height}")
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
@@ -86,8 +84,7 @@ class Camera:
         directions : (H*W*spp, 3) float64, unit length. Rays are ordered pixel-major
             (row, column, sample), so ``reshape(H, W, spp, 3)`` recovers the layout.
         """
-        if spp < 1:
-            raise PrtError(f"samples per pixel must be >= 1, got {spp}")
+        spp = positive_int(spp, "spp")
         W, H = self.width, self.height
         k = int(round(np.sqrt(spp)))
         if k * k == spp:

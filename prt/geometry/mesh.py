@@ -17,6 +17,7 @@ import numpy as np
 
 from prt.constants import DEGENERATE_AREA, WELD_TOLERANCE
 from prt.errors import PrtError
+from prt.settings import positive_int
 
 SUFFIXES = (".obj", ".ply")
 
@@ -181,12 +182,7 @@ def ground_plane(center, size, resolution):
         raise PrtError(f"ground center must be 3 finite numbers, got {center!r}")
     if s.shape != (2,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
         raise PrtError(f"ground size must be 2 positive numbers, got {size!r}")
-    try:
-        n = int(resolution)
-    except (TypeError, ValueError):
-        n = -1
-    if n != resolution or n < 1:
-        raise PrtError(f"ground resolution must be a positive integer, got {resolution!r}")
+    n = positive_int(resolution, "resolution")
     x = c[0] + s[0] * (np.arange(n + 1) / n - 0.5)
     z = c[2] + s[1] * (np.arange(n + 1) / n - 0.5)
     zz, xx = np.meshgrid(z, x, indexing="ij")

@@ -26,6 +26,7 @@ import numpy as np
 
 from prt._jit import jit
 from prt.errors import PrtError
+from prt.settings import check_seed, positive_int
 
 #: 1 / golden ratio, the generator of the Fibonacci lattice's second coordinate.
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -162,7 +163,7 @@ def fibonacci_lattice(n, shift=(0.0, 0.0)):
     -------
     (n, 2) float64
     """
-    n = _count(n, "n")
+    n = positive_int(n, "n")
     s = np.asarray(shift, dtype=np.float64)
     if s.shape != (2,) or not np.all(np.isfinite(s)):
         raise PrtError(f"shift must be 2 finite numbers, got {shift!r}")
@@ -180,16 +181,6 @@ def spherical_fibonacci(n):
     return square_to_uniform_sphere(fibonacci_lattice(n))
 
 
-def _count(n, name):
-    try:
-        v = int(n)
-    except (TypeError, ValueError):
-        raise PrtError(f"{name} must be a positive integer, got {n!r}") from None
-    if v != n or v < 1:
-        raise PrtError(f"{name} must be a positive integer, got {n!r}")
-    return v
-
-
 def base_sets(samples, n_sets):
     """The local-frame direction sets the precompute rotates onto each vertex.
 
@@ -203,7 +194,7 @@ def base_sets(samples, n_sets):
     -------
     (n_sets, samples, 3) float64 unit vectors with z > 0.
     """
-    return _base_sets(_count(samples, "samples"), _count(n_sets, "n_sets"))
+    return _base_sets(positive_int(samples, "samples"), positive_int(n_sets, "n_sets"))
 
 
 @functools.lru_cache(maxsize=8)
@@ -327,14 +318,3 @@ def vertex_directions(normal, vertex, samples, seed, n_sets=None):
     R = np.empty((3, 3))
     j = vertex_set_into(seed, int(vertex), n[0], n[1], n[2], n_sets, R)
     return base_sets(samples, n_sets)[j] @ R.T
-
-
-def check_seed(seed):
-    """Validate a seed: an integer in [0, 2**63)."""
-    try:
-        s = int(seed)
-    except (TypeError, ValueError):
-        raise PrtError(f"seed must be a non-negative integer, got {seed!r}") from None
-    if s != seed or not (0 <= s < 2**63):
-        raise PrtError(f"seed must be an integer in [0, 2**63), got {seed!r}")
-    return s

@@ -22,17 +22,36 @@ log = logging.getLogger("prt")
 
 
 @dataclass
-class SceneMesh:
-    """All objects welded into one world-space triangle mesh.
+class Surface:
+    """The arrays of a shaded triangle mesh (world space), as a scene builds them and a
+    transfer file stores them.
 
     Attributes
     ----------
-    positions : (V, 3) float64, world units
-    normals : (V, 3) float64, unit, smooth (angle-weighted) in world space
-    faces : (F, 3) int64, counter-clockwise seen from the front (the normal side)
-    albedo : (V, 3) float32, linear RGB of the vertex's object
-    object_id : (V,) int32, index into ``names``
+    positions : (V, 3) float, world units
+    normals : (V, 3) float, unit
+    faces : (F, 3) int, counter-clockwise seen from the front (the normal side)
+    albedo : (V, 3) float32, linear RGB diffuse albedo in [0, 1]
+    object_id : (V,) int32, the vertex's object
     double_sided : (F,) bool, the face's object flag
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    albedo: np.ndarray
+    object_id: np.ndarray
+    double_sided: np.ndarray
+
+
+@dataclass
+class SceneMesh(Surface):
+    """All objects welded into one world-space triangle mesh (the :class:`Surface` arrays:
+    positions and normals float64, normals smooth (angle-weighted) in world space, faces
+    int64, ``object_id`` an index into ``names``), plus:
+
+    Attributes
+    ----------
     names : list of str, object names (the ground plane is "ground", last)
     reports : list of prt.geometry.mesh.CleanReport, one per mesh object
     twins : prt.geometry.twins.TwinLayer, the twin layer (default: none, every face
@@ -42,12 +61,6 @@ class SceneMesh:
         over the twin vertices, stored after all the original faces (:func:`with_twins`).
     """
 
-    positions: np.ndarray
-    normals: np.ndarray
-    faces: np.ndarray
-    albedo: np.ndarray
-    object_id: np.ndarray
-    double_sided: np.ndarray
     names: list = field(default_factory=list)
     reports: list = field(default_factory=list)
     twins: TwinLayer | None = None

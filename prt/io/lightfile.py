@@ -30,7 +30,7 @@ import numpy as np
 from prt import CONVENTION, __version__
 from prt.atomic import write_text
 from prt.errors import PrtError
-from prt.sh.layout import check_order
+from prt.settings import check_order
 
 FORMAT = "prt-light"
 FORMAT_VERSION = 1

@@ -31,6 +31,7 @@ import prt
 from prt import atomic
 from prt.errors import PrtError
 from prt.geometry.twins import TwinLayer
+from prt.geometry.world import Surface
 from prt.kinds import registry
 from prt.settings import MODE_KIND, MODES
 
@@ -50,8 +51,11 @@ _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # the zip epoch: no wall-clock time in the by
 
 
 @dataclass
-class TransferData:
-    """Everything a renderer needs from a precompute.
+class TransferData(Surface):
+    """Everything a renderer needs from a precompute: the mesh (the
+    :class:`prt.geometry.world.Surface` arrays: positions (V, 3) float64, normals (V, 3)
+    float32, faces (F, 3) int32, albedo (V, 3) float32, object_id (V,) int32 into
+    ``object_names``, double_sided (F,) bool), its transfer and how it was computed.
 
     Attributes
     ----------
@@ -59,12 +63,6 @@ class TransferData:
         or (V, C, 3) (``channel``, per linear RGB channel) float32 (float16 on request);
         C = order**2, ordered l*(l+1)+m. Transfer of incident radiance (no albedo):
         L_o = (rho / pi) sum_i T_i L_i.
-    positions : (V, 3) float64, world units
-    normals : (V, 3) float32, unit
-    faces : (F, 3) int32
-    albedo : (V, 3) float32, linear RGB
-    object_id : (V,) int32, index into ``object_names``
-    double_sided : (F,) bool
     object_names : list of str
     order, samples, bounces, seed : int
     mode : str, "unshadowed" | "shadowed" | "interreflected"
@@ -76,12 +74,6 @@ class TransferData:
     """
 
     coeffs: np.ndarray
-    positions: np.ndarray
-    normals: np.ndarray
-    faces: np.ndarray
-    albedo: np.ndarray
-    object_id: np.ndarray
-    double_sided: np.ndarray
     object_names: list
     order: int
     mode: str

@@ -1,5 +1,6 @@
 """float16 transfer on the CPU: numba has no float16 type, so float16 arrays reach the
-kernels as their raw uint16 bits and are decoded exactly here.
+kernels as their raw uint16 bits and are decoded exactly here, as each element is loaded
+(:func:`to_f32`, which passes float32 through).
 
 The decode uses 32-bit integer bit arithmetic and one exact power-of-two multiply, which
 vectorise over contiguous lanes (:func:`half_to_f32`): every one of the 65536 bit
@@ -7,9 +8,10 @@ patterns, subnormals, signed zeros, Inf and NaN payloads included, gives the flo
 numpy's ``astype`` gives.
 """
 
+import numpy as np
 from llvmlite import ir
 from numba import types
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 from prt._jit import jit
 
@@ -63,8 +65,22 @@ def half_to_f32(h):
     return _half_bits_to_f32(h)
 
 
-@jit
-def decode_half(bits, out):
-    """out[k] = float32 value of the float16 bit patterns bits[k] (1-D uint16 -> float32)."""
-    for k in range(bits.shape[0]):
-        out[k] = half_to_f32(bits[k])
+def to_f32(x):
+    """float32 value of one stored transfer element: float16 bits (uint16) decoded by
+    :func:`half_to_f32`, float32 passed through unchanged.
+
+    The load of every shading kernel (:mod:`prt.kinds.kernels`), so that each is written
+    once for both storage types: in compiled code the choice is made from the element's type when the
+    kernel is specialised (:func:`_to_f32_typed`), so no branch is left in its loops. This
+    Python body is what the kernels' ``py_func`` call.
+    """
+    return half_to_f32(x) if isinstance(x, np.uint16) else x
+
+
+@overload(to_f32)
+def _to_f32_typed(x):
+    if x == types.uint16:
+        return lambda x: _half_bits_to_f32(x)
+    if x == types.float32:
+        return lambda x: x
+    return None

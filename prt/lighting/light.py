@@ -10,8 +10,8 @@ import numpy as np
 from prt.geometry.rotation import as_quaternion
 from prt.io import lightfile
 from prt.lighting import envmap
+from prt.settings import check_order
 from prt.sh import window as windows
-from prt.sh.layout import check_order
 from prt.sh.rotation import rotate
 
 

@@ -30,8 +30,9 @@ from numba import prange
 from prt._jit import pjit
 from prt.errors import PrtError
 from prt.lighting.layout import latlong_directions
+from prt.settings import check_order
 from prt.sh.basis import eval_into, evaluate
-from prt.sh.layout import check_order, order_of
+from prt.sh.layout import order_of
 from prt.sh.rotation import rotate
 
 #: Memory target (bytes) of one block of float64 work arrays.

@@ -31,6 +31,7 @@ from prt.atomic import atomic_path
 from prt.errors import ParamError, PrtError
 from prt.geometry import rotation
 from prt.render import image
+from prt.settings import positive_int
 
 log = logging.getLogger("prt")
 
@@ -59,7 +60,7 @@ def key_orientations(keys, frames, endpoint=True):
     q = np.asarray(keys, dtype=np.float64)
     if q.ndim != 2 or q.shape[1] != 4 or q.shape[0] < 1:
         raise PrtError(f"key orientations must have shape (K, 4), got {q.shape}")
-    frames = _frames(frames)
+    frames = positive_int(frames, "frames")
     q = np.array([rotation.quat_normalize(k) for k in q])
     K = q.shape[0]
     if K == 1:
@@ -87,7 +88,7 @@ def spin_orientations(axis, frames, turns=1.0, start=_IDENTITY):
     turns = float(turns)
     if not math.isfinite(turns) or turns == 0:
         raise PrtError(f"turns must be a finite non-zero number, got {turns}")
-    frames = _frames(frames)
+    frames = positive_int(frames, "frames")
     # Frame k turns by 2 pi (turns k mod frames) / frames: fmod is exact on floats, so a
     # huge --turns neither builds millions of keys nor overflows (as linspace did).
     frac = [math.fmod(turns * k, frames) / frames for k in range(frames)]
@@ -104,7 +105,7 @@ def crossfade_weights(n_maps, frames):
     n_maps = int(n_maps)
     if n_maps < 1:
         raise PrtError("a cross-fade needs at least one environment map")
-    frames = _frames(frames)
+    frames = positive_int(frames, "frames")
     w = np.zeros((frames, n_maps))
     if n_maps == 1:
         w[:, 0] = 1.0
@@ -142,16 +143,6 @@ def parse_axis(text):
     if v.shape != (3,) or not np.all(np.isfinite(v)) or not np.any(v):
         raise ParamError("axis", f"must be x, y, z (optionally signed) or X,Y,Z, got {text!r}")
     return v
-
-
-def _frames(frames):
-    try:
-        n = int(frames)
-    except (TypeError, ValueError):
-        raise PrtError(f"frame count must be an integer, got {frames!r}") from None
-    if n < 1 or n != frames:
-        raise PrtError(f"frame count must be a positive integer, got {frames!r}")
-    return n
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The real SH basis: evaluation at unit vectors (numba), as a batch or per sample.
 
-Conventions (docs/CONVENTIONS.md, pinned by tests/sh/test_sh.py):
+Conventions (docs/CONVENTIONS.md, pinned by tests/sh/test_basis.py):
 
 * Real, orthonormal over the unit sphere, **no Condon–Shortley phase**.
 * **Order n** means bands l = 0 .. n-1, C = n*n coefficients; index i = l*(l+1) + m
@@ -26,7 +26,7 @@ from numba import prange
 
 from prt._jit import jit, pjit
 from prt.errors import PrtError
-from prt.sh.layout import MAX_ORDER, check_order
+from prt.settings import MAX_ORDER, check_order
 
 _SQRT2 = math.sqrt(2.0)
 _Y00 = 0.5 / math.sqrt(math.pi)

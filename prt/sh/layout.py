@@ -2,18 +2,17 @@
 coefficients, flat index i = l*(l+1) + m (docs/CONVENTIONS.md).
 
 Every function that returns coefficients states this ordering; these helpers are the one
-place it is computed.
+place it is computed. The highest order accepted is :data:`prt.settings.MAX_ORDER`
+(validated by :func:`prt.settings.check_order`).
 """
 
 import math
 
 import numpy as np
 
-from prt.errors import ParamError, PrtError
+from prt import settings
+from prt.errors import PrtError
 
-#: Highest order accepted by the public functions. The recurrence itself is stable far
-#: beyond this; the limit exists to catch absurd requests (C = order**2 per direction).
-MAX_ORDER = 64
 
 def n_coeffs(order: int) -> int:
     """Number of coefficients C = order**2 of bands l = 0 .. order-1."""
@@ -34,7 +33,7 @@ def lm(order: int):
     -------
     l, m : (C,) int64 arrays with ``index(l[i], m[i]) == i``.
     """
-    order = check_order(order)
+    order = settings.check_order(order)
     i = np.arange(order * order)
     l = np.floor(np.sqrt(i)).astype(np.int64)
     return l, i - l * (l + 1)
@@ -46,17 +45,3 @@ def order_of(n_coeff: int) -> int:
     if n * n != n_coeff or n < 1:
         raise PrtError(f"{n_coeff} is not a valid SH coefficient count (must be order**2)")
     return n
-
-
-def check_order(order, name: str = "order") -> int:
-    """Validate an SH order (1 .. MAX_ORDER) and return it as int.
-
-    Raises :class:`prt.errors.ParamError` naming the parameter ``name``.
-    """
-    try:
-        o = int(order)
-    except (TypeError, ValueError):
-        raise ParamError(name, f"must be an integer, got {order!r}") from None
-    if o != order or not (1 <= o <= MAX_ORDER):
-        raise ParamError(name, f"must be an integer in 1..{MAX_ORDER}, got {order!r}")
-    return o

@@ -14,7 +14,8 @@ import numpy as np
 from prt._jit import jit
 from prt.errors import PrtError
 from prt.geometry.rotation import as_matrix
-from prt.sh.layout import check_order, order_of
+from prt.settings import check_order
+from prt.sh.layout import order_of
 
 
 @jit

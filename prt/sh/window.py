@@ -27,8 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from prt.errors import PrtError
+from prt.settings import check_order
 from prt.sh import zonal
-from prt.sh.layout import check_order, order_of
+from prt.sh.layout import order_of
 from prt.sh.minimum import CHECK_REFINE, LATTICE_FRACTION, MinimumFinder
 
 KINDS = ("none", "hann", "lanczos", "heat", "auto")

@@ -15,8 +15,8 @@ import math
 import numpy as np
 
 from prt.errors import PrtError
+from prt.settings import check_order
 from prt.sh.basis import evaluate
-from prt.sh.layout import check_order
 
 
 def legendre(order, t):

@@ -23,10 +23,9 @@ from prt._jit import jit
 from prt.constants import N_BASE_SETS
 from prt.errors import PrtError
 from prt.geometry.sampling import base_sets, vertex_set_into
-from prt.settings import TransferSettings
+from prt.settings import TransferSettings, check_order
 from prt.sh import zonal
 from prt.sh.basis import eval_into  # numba-callable basis kernel
-from prt.sh.layout import check_order
 
 
 @jit

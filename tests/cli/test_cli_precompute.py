@@ -1,0 +1,209 @@
+"""``prt precompute`` end to end: output file, summary line, overrides, determinism,
+--resume after an interruption, and one-line errors with exit code 1."""
+
+import numpy as np
+import pytest
+import trimesh
+from support import interrupt_after
+
+from prt.cli import main
+from prt.cli.precompute import checkpoint_folder
+from prt.io import scene as scenemod
+from prt.io import transferfile
+from prt.settings import TransferSettings
+from prt.transfer import compute as transfer
+
+SCENE = """\
+[transfer]
+order = 3
+mode = "shadowed"
+samples = 16
+seed = 3
+
+[[object]]
+name = "ball"
+mesh = "ball.ply"
+translate = [0.0, 1.0, 0.0]
+albedo = [0.6, 0.6, 0.6]
+
+[ground]
+size = [4.0, 4.0]
+resolution = 90
+"""
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    # ~11k vertices x 16 samples: six chunks of prt.constants.MIN_CHUNK_RAYS, so an
+    # interruption after two leaves work to resume
+    trimesh.creation.icosphere(4).export(tmp_path / "ball.ply")
+    p = tmp_path / "scene.toml"
+    p.write_text(SCENE)
+    return p
+
+
+def test_precompute_writes_a_loadable_file_and_a_summary(scene_file, tmp_path, capsys):
+    out = tmp_path / "out" / "t.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out)]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    sc = scenemod.load(scene_file)
+    d = transferfile.load(out, scene_hash=sc.hash)
+    V = d.positions.shape[0]
+    assert summary.startswith(f"prt precompute: {V} vertices, {V * 16} rays, ")
+    assert "M rays/s" in summary
+    assert d.coeffs.shape == (V, 9) and d.mode == "shadowed" and d.samples == 16
+    assert d.object_names == ["ball", "ground"]
+    # the file holds exactly what the library computes for the scene
+    ref = transfer.compute(sc.build(), TransferSettings(order=3, mode="shadowed", samples=16, seed=3))
+    assert d.coeffs.tobytes() == ref.coeffs.tobytes()
+    assert not checkpoint_folder(out).exists()
+
+
+def test_double_sided_object_is_written_with_its_twin_layer(scene_file, tmp_path):
+    text = scene_file.read_text().replace('albedo = [0.6, 0.6, 0.6]\n',
+                                          'albedo = [0.6, 0.6, 0.6]\ndouble_sided = true\n')
+    text = text.replace("resolution = 90", "resolution = 8")
+    scene_file.write_text(text)
+    out = tmp_path / "two.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out), "-q"]) == 0
+    d = transferfile.load(out)
+    m = scenemod.load(scene_file).build()
+    n_ball = len(trimesh.creation.icosphere(4).faces)
+    assert d.twins.n_traced == n_ball + 128 == m.twins.n_traced
+    np.testing.assert_array_equal(d.twins.face_twin, m.twins.face_twin)
+    assert d.faces.shape[0] == n_ball + 128 + n_ball
+    # the ball's outside (its first vertices) and inside (twins) differ: the inside of
+    # a closed ball sees nothing
+    V = d.positions.shape[0]
+    assert d.coeffs.shape == (V, 9) and np.all(d.coeffs[-1] == 0.0) and d.coeffs[0, 0] > 0
+
+
+def test_overrides_and_byte_identical_reruns(scene_file, tmp_path):
+    args = ["precompute", str(scene_file), "--mode", "interreflected", "--order", "2",
+            "--samples", "8", "--bounces", "1", "--seed", "5", "-q"]
+    assert main(args + ["-o", str(tmp_path / "a.npz")]) == 0
+    assert main(args + ["-o", str(tmp_path / "b.npz"), "--threads", "1"]) == 0
+    a = (tmp_path / "a.npz").read_bytes()
+    assert a == (tmp_path / "b.npz").read_bytes()
+    d = transferfile.load(tmp_path / "a.npz")
+    assert (d.order, d.mode, d.samples, d.bounces, d.seed) == (2, "interreflected", 8, 1, 5)
+    assert d.coeffs.shape[1:] == (4, 3)
+
+
+def test_resume_after_interruption_gives_the_same_bytes(scene_file, tmp_path, capsys):
+    fresh = tmp_path / "fresh.npz"
+    assert main(["precompute", str(scene_file), "-o", str(fresh), "-q"]) == 0
+    out = tmp_path / "resumed.npz"
+    # interrupt the identical job after two chunks (as Ctrl-C would), leaving the
+    # checkpoint the CLI looks for
+    sc = scenemod.load(scene_file)
+    with pytest.raises(KeyboardInterrupt):
+        transfer.compute(sc.build(), TransferSettings(order=3, mode="shadowed", samples=16, seed=3),
+                         checkpoint=checkpoint_folder(out), progress=interrupt_after(2))
+    assert any(checkpoint_folder(out).glob("chunk_*.npz"))
+    capsys.readouterr()
+    assert main(["precompute", str(scene_file), "-o", str(out), "--resume"]) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    V = transferfile.load(out).positions.shape[0]
+    rays = int(summary.split(" vertices, ")[1].split(" rays")[0])
+    assert rays < V * 16  # finished chunks were not cast again
+    assert out.read_bytes() == fresh.read_bytes()
+    assert not checkpoint_folder(out).exists()
+
+
+def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeypatch, capsys):
+    from prt.cli import precompute as cli_precompute
+
+    real = transfer.compute
+
+    def interrupted(*a, **k):
+        k["progress"] = interrupt_after(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(cli_precompute, "compute", interrupted)
+    out = tmp_path / "t.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "--resume" in err and not out.exists()
+    assert (checkpoint_folder(out) / "manifest.json").is_file()
+
+
+@pytest.mark.parametrize(("edit", "args", "match"), [
+    (None, ["--samples", "-3"], "samples must be a positive integer, got -3"),
+    (None, ["--order", "0"], "order"),
+    (("albedo", "albdeo"), [], "unknown key 'albdeo'"),
+    (("ball.ply", "missing.ply"), [], "missing.ply' not found"),
+    (("ball.ply", "corrupt.obj"), [], "corrupt|no triangles"),
+    (("ball.ply", "empty.obj"), [], "no triangles"),
+    (("ball.ply", "nan.obj"), [], "NaN"),
+    (("translate = [0.0, 1.0, 0.0]", "scale = [1.0, 0.0, 1.0]"), [], "non-zero"),
+    (("translate = [0.0, 1.0, 0.0]",
+      "matrix = [[1,0,0,0],[0,1,0,0],[0,2,0,0],[0,0,0,1]]"), [], "not invertible"),
+])
+def test_bad_input_is_one_line_exit_1(scene_file, tmp_path, capsys, edit, args, match):
+    (tmp_path / "corrupt.obj").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    (tmp_path / "empty.obj").write_text("")
+    (tmp_path / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 nan\nf 1 2 3\n")
+    if edit is not None:
+        scene_file.write_text(SCENE.replace(*edit))
+    code = main(["precompute", str(scene_file), "-o", str(tmp_path / "o.npz"), *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 1
+    assert err.startswith("prt: error: ") and "\n" not in err and "Traceback" not in err
+    import re
+    assert re.search(match, err), err
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_missing_scene_and_usage_errors(tmp_path, capsys):
+    assert main(["precompute", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o")]) == 1
+    assert "not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["precompute", "x.toml"])  # -o is required
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(["precompute", "x.toml", "-o", "o", "--bounces", "2", "--tolerance", "0.1"])
+    assert info.value.code == 2
+
+
+def test_float16_option(scene_file, tmp_path):
+    out = tmp_path / "h.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out), "--float16", "-q"]) == 0
+    d = transferfile.load(out)
+    assert d.coeffs.dtype == np.float16
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_real_interruption_then_resume(tmp_path, sig):
+    """A real ``prt precompute`` process is interrupted (Ctrl-C's SIGINT, or SIGKILL)
+    once some chunks are checkpointed; ``--resume`` then writes the same bytes as an
+    uninterrupted run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    trimesh.creation.icosphere(4).export(tmp_path / "ball.ply")
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(SCENE.replace("samples = 16", "samples = 2048"))
+    out = tmp_path / "t.npz"
+    cmd = [sys.executable, "-m", "prt", "precompute", str(scene_file), "-o", str(out), "-q"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while len(list(checkpoint_folder(out).glob("chunk_*.npz"))) < 2:
+        assert proc.poll() is None and time.time() < deadline, "finished too soon"
+        time.sleep(0.02)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=120)
+    if sig == "SIGINT":
+        assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
+    else:
+        assert proc.returncode == -signal.SIGKILL
+    assert not out.exists()
+    done = len(list(checkpoint_folder(out).glob("chunk_*.npz")))
+    assert done >= 2
+    subprocess.run(cmd + ["--resume"], check=True)
+    fresh = tmp_path / "fresh.npz"
+    subprocess.run(cmd[:-3] + ["-o", str(fresh), "-q"], check=True)
+    assert out.read_bytes() == fresh.read_bytes()

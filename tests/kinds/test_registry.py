@@ -1,0 +1,82 @@
+"""prt.kinds: one registered kind per representation, owning its shape rule, packing,
+file members and shading; callers never branch on shapes."""
+
+import numpy as np
+import pytest
+
+from prt.errors import PrtError
+from prt.kinds import registry
+from prt.kinds.base import TransferKind
+from prt.shading.shade import prepare, shade
+
+
+def test_built_in_kinds():
+    assert registry.names()[:2] == ("scalar", "channel")
+    s, c = registry.get("scalar"), registry.get("channel")
+    assert s.plain_shape(10, 9) == (10, 9) and c.plain_shape(10, 9) == (10, 9, 3)
+    assert s.members == c.members == ("coeffs",)
+    with pytest.raises(PrtError, match="unknown transfer kind 'glossy'.*scalar, channel"):
+        registry.get("glossy")
+
+
+@pytest.mark.parametrize(("shape", "name"), [((7, 9), "scalar"), ((7, 9, 3), "channel")])
+def test_infer_is_the_one_shape_rule(shape, name):
+    assert registry.infer(np.zeros(shape, np.float32)).name == name
+
+
+@pytest.mark.parametrize("shape", [(7,), (7, 9, 2), (7, 9, 3, 1)])
+def test_infer_refuses_what_no_kind_accepts(shape):
+    with pytest.raises(PrtError, match="not of one known kind"):
+        registry.infer(np.zeros(shape, np.float32))
+
+
+@pytest.mark.parametrize("name", ["scalar", "channel"])
+def test_members_round_trip_and_pack_unpack(name, rng):
+    kind = registry.get(name)
+    T = rng.standard_normal(kind.plain_shape(70, 4)).astype(np.float32)
+    members = kind.to_members(T)
+    np.testing.assert_array_equal(kind.from_members(members.__getitem__), T)
+    data = kind.pack(T)
+    assert not data.flags.writeable
+    np.testing.assert_array_equal(kind.unpack(data, 70, 4), T)
+    with pytest.raises(PrtError, match=f"{name} transfer must have shape"):
+        kind.check(np.zeros((70, 4, 2), np.float32))
+
+
+def test_a_new_kind_enters_through_the_registry(rng):
+    """A representation registered from outside is shaded through the same public API,
+    with no change to shading (the extension point the glossy and compressed kinds use)."""
+
+    class Halved(TransferKind):
+        name, shape_rule, members = "test-halved", "(V, C, 2)", ("coeffs",)
+
+        def matches(self, shape):
+            return len(shape) == 3 and shape[2] == 2
+
+        def plain_shape(self, V, C):
+            return (V, C, 2)
+
+        def check(self, coeffs):
+            return coeffs.shape[0], coeffs.shape[1]
+
+        def pack(self, coeffs):
+            return coeffs.sum(axis=2)  # the two halves are added once, at load
+
+        def shade(self, data, V, light, albedo, out, packed):
+            T = data if packed else data.sum(axis=2)
+            out[:] = albedo / np.pi * (T.astype(np.float64) @ light)
+            return 0
+
+    kind = registry.register(Halved())
+    try:
+        T = rng.random((5, 4, 2)).astype(np.float32)
+        L = rng.random((4, 3))
+        want = 0.5 / np.pi * (T.sum(axis=2).astype(np.float64) @ L)
+        np.testing.assert_allclose(shade(T, L, np.full(3, 0.5)), want, rtol=1e-6)
+        p = prepare(T)
+        assert p.kind is kind and p.shape == (5, 4, 2)
+        np.testing.assert_allclose(shade(p, L, np.full(3, 0.5)), want, rtol=1e-6)
+        with pytest.raises(AssertionError, match="registered twice"):
+            registry.register(Halved())
+    finally:
+        registry._KINDS.pop("test-halved")

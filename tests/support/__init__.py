@@ -1,0 +1,25 @@
+"""What the tests share: helpers, scene builders and oracles (no tests live here).
+
+``tests/conftest.py`` sits at the root of ``tests/``, so pytest's default ("prepend")
+import mode puts ``tests/`` on ``sys.path`` and every test module, in whatever folder,
+imports this package as ``support``::
+
+    from support import gauss_sphere, scene_mesh
+    from support.reference_tracer import ReferenceTracer
+
+Modules: ``sphere`` (directions, quadrature, quaternions), ``scenes`` (meshes and scene
+meshes), ``paths`` (repository folders), ``interrupt`` (Ctrl-C from a progress
+callback), ``chisquare`` (goodness of fit of sampled directions, needs scipy),
+``reference_tracer`` (an independent path tracer), ``sh_oracle`` (an independent real-SH
+formula) and ``golden`` (the image-regression cases, also used by tools/update_goldens.py).
+A test module never imports another test module: what two of them need goes here.
+"""
+
+from support.interrupt import interrupt_after
+from support.paths import DATA, ENVMAPS, GRACE, ROOT, SCENES, TESTS
+from support.scenes import integrating_sphere, scene_mesh, unit_sphere, unshadowed
+from support.sphere import gauss_sphere, quat_angle, random_dirs, random_quat
+
+__all__ = ["DATA", "ENVMAPS", "GRACE", "ROOT", "SCENES", "TESTS", "gauss_sphere",
+           "integrating_sphere", "interrupt_after", "quat_angle", "random_dirs", "random_quat",
+           "scene_mesh", "unit_sphere", "unshadowed"]

@@ -1,0 +1,60 @@
+"""Small scenes the tests build in memory: welded scene meshes from parts, the
+integrating sphere, the exact unit sphere and its closed-form unshadowed transfer."""
+
+import numpy as np
+import trimesh
+
+from prt.geometry import mesh as meshmod
+from prt.geometry import normals
+from prt.geometry.world import SceneMesh, with_twins
+from prt.sh import zonal
+
+
+def scene_mesh(parts):
+    """A SceneMesh from (vertices, faces, albedo (3,), double_sided) parts, with the twin
+    layer of the double-sided parts after all of them (as Scene.build makes it)."""
+    P, N, F, A, ids, D = [], [], [], [], [], []
+    offset = 0
+    for k, (v, f, albedo, two) in enumerate(parts):
+        P.append(np.asarray(v, float))
+        N.append(normals.vertex_normals(v, f))
+        F.append(np.asarray(f) + offset)
+        A.append(np.broadcast_to(np.asarray(albedo, float), np.shape(v)))
+        ids.append(np.full(len(v), k, dtype=np.int32))
+        D.append(np.full(len(f), two, dtype=bool))
+        offset += len(v)
+    return with_twins(SceneMesh(np.concatenate(P), np.concatenate(N), np.concatenate(F),
+                                np.concatenate(A).astype(np.float32), np.concatenate(ids),
+                                np.concatenate(D), names=[str(k) for k in range(len(parts))]))
+
+
+def integrating_sphere(cut=0.8, subdivisions=3):
+    """A unit icosphere with its faces flipped to face inward and the faces whose centroid
+    has y > cut removed: (vertices, faces, the opening's fraction of the sphere's area,
+    rim (V,) bool marking the vertices on the opening's edge)."""
+    s = trimesh.creation.icosphere(subdivisions)
+    f = s.faces[:, ::-1]
+    area, _ = meshmod.face_areas(s.vertices, f)
+    keep = s.vertices[f].mean(axis=1)[:, 1] < cut
+    frac = area[~keep].sum() / area.sum()  # the opening's fraction of the sphere's area
+    v, f, _ = meshmod.clean(s.vertices, f[keep])
+    edges = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    e, count = np.unique(edges, axis=0, return_counts=True)
+    rim = np.zeros(len(v), bool)
+    rim[e[count == 1].ravel()] = True
+    return v, f, frac, rim
+
+
+def unit_sphere(subdivisions):
+    """An icosphere with its vertices exactly on the unit sphere: positions (V, 3) float64
+    (also its exact normals) and faces (F, 3) int32, counter-clockwise seen from outside."""
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    v = np.asarray(m.vertices, dtype=np.float64)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return v, np.asarray(m.faces, dtype=np.int32)
+
+
+def unshadowed(normals, order=3):
+    """The closed-form unshadowed transfer A_l y_lm(n) of each normal (V, order^2), float32
+    (A_l the clamped-cosine eigenvalues): what precompute gives a convex object."""
+    return zonal.directional(zonal.clamped_cosine(order), normals).astype(np.float32)

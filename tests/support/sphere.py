@@ -1,0 +1,37 @@
+"""Directions, quadrature and rotations on the sphere, shared by the tests."""
+
+import math
+
+import numpy as np
+
+
+def random_dirs(rng, n):
+    """n uniformly distributed unit vectors (N, 3)."""
+    d = rng.normal(size=(n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def gauss_sphere(n_theta, n_phi):
+    """Product quadrature on the sphere: Gauss-Legendre in cos(theta) x uniform phi.
+
+    Exact for polynomials in (x, y, z) of degree <= min(2 n_theta - 1, n_phi - 1).
+    Returns directions (N, 3) and weights (N,) summing to 4 pi.
+    """
+    t, wt = np.polynomial.legendre.leggauss(n_theta)
+    phi = (np.arange(n_phi) + 0.5) * 2.0 * math.pi / n_phi
+    T, PH = np.meshgrid(t, phi, indexing="ij")
+    s = np.sqrt(1.0 - T * T)
+    d = np.stack([s * np.cos(PH), s * np.sin(PH), T], axis=-1).reshape(-1, 3)
+    w = np.repeat(wt, n_phi) * (2.0 * math.pi / n_phi)
+    return d, w
+
+
+def random_quat(rng):
+    """A uniformly distributed unit quaternion (w, x, y, z)."""
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+def quat_angle(a, b):
+    """Rotation angle between unit quaternions a and b (q and -q are the same rotation)."""
+    return 2.0 * math.acos(min(1.0, abs(float(np.dot(a, b)))))

@@ -1,0 +1,34 @@
+"""The shipped scenes' transfer is bit for bit what prt 0.1 computed (before the package
+restructure), in every mode: sha256 digests of the coefficients at 64 rays per vertex,
+stored in tests/data/transfer_digests.json (tools/transfer_digests.py)."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("transfer_digests",
+                                                  ROOT / "tools" / "transfer_digests.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def computed():
+    tool = _tool()
+    stored = json.loads(tool.DIGESTS.read_text())
+    return stored, tool.digests(stored["samples"])
+
+
+@pytest.mark.parametrize("scene", ["armadillo", "bunny", "cornell", "teapot"])
+@pytest.mark.parametrize("mode", ["unshadowed", "shadowed", "interreflected"])
+def test_transfer_is_unchanged(computed, scene, mode):
+    stored, now = computed
+    key = f"{scene}/{mode}"
+    assert now[key] == stored["digests"][key], f"{key} changed: see tools/transfer_digests.py"

@@ -1,0 +1,71 @@
+"""Digests of the shipped scenes' transfer: the regression check that a refactor changed
+no result, bit for bit.
+
+For every scene in ``scenes/`` and every mode, the transfer is computed with the scene's
+own settings but ``--samples`` rays per vertex (64 by default, so the check runs in
+seconds), and the sha256 of its float32 coefficient bytes is compared with
+``tests/data/transfer_digests.json`` (``tests/transfer/test_identity.py`` runs the same
+comparison). The stored digests were made by prt 0.1 before the package restructure, so a
+match proves the restructured engine computes what 0.1 computed. ``--write`` replaces them:
+only do that for an intended change of results, and say so in the commit.
+
+Usage::
+
+    python tools/transfer_digests.py            # compare, exit 1 on a difference
+    python tools/transfer_digests.py --write    # regenerate the stored digests
+"""
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DIGESTS = ROOT / "tests" / "data" / "transfer_digests.json"
+SCENES = ("armadillo", "bunny", "cornell", "teapot")
+MODES = ("unshadowed", "shadowed", "interreflected")
+
+
+def digests(samples=64, scenes=SCENES):
+    """{"scene/mode": {"sha256", "shape", "bounces"}} of the shipped scenes' transfer."""
+    from prt.io import scene as scenemod
+    from prt.transfer.compute import compute
+
+    out = {}
+    for name in scenes:
+        sc = scenemod.load(ROOT / "scenes" / f"{name}.toml")
+        mesh = sc.build()
+        for mode in MODES:
+            res = compute(mesh, sc.transfer.override(mode=mode, samples=samples))
+            out[f"{name}/{mode}"] = {"sha256": hashlib.sha256(res.coeffs.tobytes()).hexdigest(),
+                                     "shape": list(res.coeffs.shape), "bounces": res.bounces}
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--samples", type=int, default=64, help="rays per vertex (default 64)")
+    ap.add_argument("--write", action="store_true", help="replace the stored digests")
+    args = ap.parse_args(argv)
+    now = digests(args.samples)
+    if args.write:
+        from prt.atomic import write_text
+
+        write_text(DIGESTS, json.dumps({"samples": args.samples, "digests": now}, indent=1,
+                                       sort_keys=True) + "\n")
+        print(f"wrote {DIGESTS}")
+        return 0
+    stored = json.loads(DIGESTS.read_text())
+    if stored["samples"] != args.samples:
+        print(f"stored digests are for --samples {stored['samples']}")
+        return 2
+    bad = [k for k in now if now[k] != stored["digests"].get(k)]
+    for k in bad:
+        print(f"DIFFERS {k}: {now[k]} != {stored['digests'].get(k)}")
+    print(f"{len(now) - len(bad)} of {len(now)} transfers identical to the stored digests")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
