@@ -104,17 +104,17 @@ def positive_float(value, param, limit=None):
     return v
 
 
-def check_order(order, name: str = "order") -> int:
+def check_order(order, param="order") -> int:
     """Validate an SH order n (bands 0 .. n-1, n*n coefficients), 1 .. MAX_ORDER, as int.
 
-    Raises :class:`prt.errors.ParamError` naming the parameter ``name``.
+    Raises :class:`prt.errors.ParamError` naming the parameter ``param``.
     """
     try:
         o = int(order)
     except (TypeError, ValueError):
-        raise ParamError(name, f"must be an integer, got {order!r}") from None
+        raise ParamError(param, f"must be an integer, got {order!r}") from None
     if o != order or not (1 <= o <= MAX_ORDER):
-        raise ParamError(name, f"must be an integer in 1..{MAX_ORDER}, got {order!r}")
+        raise ParamError(param, f"must be an integer in 1..{MAX_ORDER}, got {order!r}")
     return o
 
 

@@ -7,7 +7,7 @@ and measures two relative RMS errors over the sphere:
   pixel centre, weighted by the pixel's solid angle — what a mirror would show, and why PRT
   needs many bands for sharp lights;
 * **irradiance**: E(n) = integral of L(w) max(n.w, 0) dw, from the SH coefficients
-  convolved with the clamped cosine (Funk–Hecke, ``prt.envmap.irradiance``) against a brute
+  convolved with the clamped cosine (Funk–Hecke, ``prt.sh.window.irradiance``) against a brute
   force sum over all pixels, at a Fibonacci set of normals — what a diffuse surface shows,
   and why order 3 (9 coefficients) is already close (Ramamoorthi & Hanrahan 2001).
 

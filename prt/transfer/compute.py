@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prt.errors import ParamError
 from prt.settings import TransferSettings
 from prt.transfer import bounce as bouncer
 from prt.transfer.estimators import ESTIMATORS, RESULT_KEYS
@@ -76,7 +77,7 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     settings : prt.settings.TransferSettings, optional (default: shadowed, order 5,
         256 samples, seed 0; interreflection converged to the default tolerance)
     executor : prt.transfer.executor.Executor, optional (default: a ThreadExecutor of
-        ``threads`` threads, all CPUs when None)
+        ``threads`` threads, all CPUs when None; give one or the other)
     checkpoint : path, optional, a folder for the finished chunks (removed on success)
     resume : bool, reuse the finished chunks of an interrupted identical job
     progress : callable(rays_done_now), optional, called in the calling thread after
@@ -94,6 +95,8 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     if settings.mode == "unshadowed":
         T = unshadowed(arrays.normals, settings.order).astype(np.float32)
         return TransferResult(T, settings, 0, 0, time.perf_counter() - t0)
+    if executor is not None and threads is not None:
+        raise ParamError("threads", "and executor exclude each other: the executor has its own")
     executor = ThreadExecutor(threads) if executor is None else executor
     plan = Plan.make(arrays, settings, chunk_rays)
     store = None if checkpoint is None else ChunkStore(checkpoint, plan.key, resume)

@@ -21,7 +21,7 @@ from prt.errors import PrtError
 from prt.geometry.mesh import face_areas
 from prt.geometry.rays import ray_origins, trace_origin
 from prt.geometry.twins import TwinLayer
-from prt.settings import check_seed, positive_int
+from prt.settings import TransferSettings, check_seed, positive_int
 from prt.transfer.sampler import sampler
 
 log = logging.getLogger("prt")
@@ -172,7 +172,7 @@ class Plan:
     """
 
     geometry: Geometry
-    settings: object
+    settings: TransferSettings
     bounds: list
     key: dict
 

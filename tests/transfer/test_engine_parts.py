@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from prt.errors import ParamError
 from prt.geometry.mesh import ground_plane
 from prt.geometry.normals import vertex_normals
 from prt.geometry.world import SceneMesh
@@ -58,6 +59,8 @@ def test_any_executor_gives_the_same_bytes(mesh, mode):
     ref = compute(mesh, st, executor=ThreadExecutor(2), chunk_rays=32 * 100).coeffs
     other = compute(mesh, st, executor=ReversedSerial(), chunk_rays=32 * 100).coeffs
     assert ref.tobytes() == other.tobytes()
+    with pytest.raises(ParamError, match="threads and executor exclude each other"):
+        compute(mesh, st, executor=ReversedSerial(), threads=2)
 
 
 def test_estimators_run_in_other_processes(mesh):
