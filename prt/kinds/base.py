@@ -3,8 +3,9 @@
 Letters: V vertices, C = order**2 coefficients in ``prt.sh.layout`` order. A kind's
 *plain* form is what a precompute returns and a transfer file stores; its *packed* form
 is the layout its shading kernel streams every frame (made once by :meth:`pack`).
-Outgoing radiance is always L_o,c(v) = (rho_c(v) / pi) (T(v) . L)_c for lighting
-coefficients L (C, 3).
+For the diffuse kinds outgoing radiance is L_o,c(v) = (rho_c(v) / pi) (T(v) . L)_c for
+lighting coefficients L (C, 3); a *view-dependent* kind (a glossy transfer matrix) also
+reads each vertex's unit direction toward the viewer, in the world frame.
 """
 
 
@@ -16,11 +17,13 @@ class TransferKind:
     name : str, the registry key, stored in transfer files
     shape_rule : str, the plain shape in words, e.g. ``"(V, C)"``
     members : tuple of str, the transfer-file members holding the plain form
+    view_dependent : bool, whether :meth:`shade` needs the view directions
     """
 
     name = ""
     shape_rule = ""
     members = ()
+    view_dependent = False
 
     def matches(self, shape) -> bool:
         """True when a plain array of ``shape`` is of this kind."""
@@ -42,9 +45,12 @@ class TransferKind:
         """The plain array (a new C-contiguous copy) of a packed one."""
         raise NotImplementedError
 
-    def shade(self, data, n_vertices, light, albedo, out, packed):
-        """out (V, 3) float32 = albedo/pi * (T . light) from the plain (``packed`` False,
-        C-contiguous) or packed form; returns the number of non-finite results."""
+    def shade(self, data, n_vertices, light, albedo, out, packed, view=None):
+        """out (V, 3) float32, the outgoing radiance of every vertex (albedo/pi * T . light
+        for the diffuse kinds), from the plain (``packed`` False, C-contiguous) or packed
+        form; ``view`` (V, 3) float64 unit directions toward the viewer, given (and
+        validated) exactly when the kind is view-dependent. Returns the number of
+        non-finite results."""
         raise NotImplementedError
 
     def to_members(self, coeffs) -> dict:

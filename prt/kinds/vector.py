@@ -104,8 +104,8 @@ class VectorKind(TransferKind):
             plain = data.transpose(0, 3, 1, 2).reshape(nb * BLOCK, n_coeffs, 3)
         return np.ascontiguousarray(plain[:n_vertices])
 
-    def shade(self, data, n_vertices, light, albedo, out, packed):
-        T = _bits(data)
+    def shade(self, data, n_vertices, light, albedo, out, packed, view=None):
+        T = _bits(data)  # diffuse: the view does not enter
         if packed:
             return kernels.shade_packed(T, n_vertices, light, albedo, _nchunks(T.shape[0]),
                                         out)

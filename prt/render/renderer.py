@@ -97,6 +97,7 @@ class Renderer:
         if positions.shape != (V, 3):
             raise PrtError(f"positions must be ({V}, 3) to match the transfer, got "
                            f"{positions.shape}")
+        positions_world = positions
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.albedo = np.ascontiguousarray(np.broadcast_to(
             np.asarray(albedo, dtype=np.float32), (V, 3)))
@@ -125,6 +126,14 @@ class Renderer:
         self.vbuffer = VisibilityBuffer.trace(traced_camera, self.scene, spp,
                                               mesh=(positions, self.faces, twins))
         self._radiance = np.empty((V, 3), np.float32)
+        # a view-dependent kind reads each vertex's direction toward the eye; fixed per
+        # camera, like the visibility buffer
+        self._view = None
+        if self.transfer.kind.view_dependent:
+            eye = np.asarray(camera.origin, dtype=np.float64) - positions_world
+            norm = np.linalg.norm(eye, axis=1, keepdims=True)
+            back = -np.asarray(camera.basis()[0], dtype=np.float64)  # a vertex at the eye
+            self._view = np.where(norm > 0.0, eye / np.where(norm > 0.0, norm, 1.0), back)
         self._basis = {}  # SH order -> (N, C) float32 basis at the background directions
         # Pixels where the background shows (some sample misses): the only ones whose
         # background is computed, since it is weighted by 1 - alpha.
@@ -147,7 +156,7 @@ class Renderer:
     def vertex_radiance(self, light):
         """Per-vertex outgoing radiance (V, 3) float32 for lighting (C', 3) (any order)."""
         return shade(self.transfer, fit_order(light, self.transfer.n_coeffs), self.albedo,
-                     out=self._radiance)
+                     out=self._radiance, view=self._view)
 
     def _sh_basis(self, order):
         if order not in self._basis:

@@ -67,6 +67,23 @@ class PackedTransfer:
                 f"dtype={self.dtype.name}, nbytes={self.nbytes})")
 
 
+def _check_view(kind, view, V):
+    """The view directions as a C-contiguous (V, 3) float64 array, or None."""
+    if not kind.view_dependent:
+        if view is not None:
+            raise PrtError(f"transfer kind {kind.name!r} is view-independent: give no view")
+        return None
+    if view is None:
+        raise PrtError(f"transfer kind {kind.name!r} is view-dependent: give the view "
+                       f"directions (V, 3)")
+    v = np.ascontiguousarray(view, dtype=np.float64)
+    if v.shape != (V, 3) or not np.all(np.isfinite(v)):
+        raise PrtError(f"view must be finite with shape ({V}, 3), got {v.shape}")
+    if V and np.max(np.abs(np.linalg.norm(v, axis=1) - 1.0)) > 1e-6:
+        raise PrtError("view directions must be unit vectors")
+    return v
+
+
 def _kind_of(transfer, kind):
     if not isinstance(transfer, np.ndarray):
         raise PrtError(f"transfer must be a numpy array or PackedTransfer, got "
@@ -104,7 +121,7 @@ def transfer_bytes(transfer) -> int:
     return int(np.asarray(transfer).nbytes)
 
 
-def shade(transfer, light, albedo, out=None, kind=None):
+def shade(transfer, light, albedo, out=None, kind=None, view=None):
     """Outgoing radiance at every vertex: ``(albedo/pi) * transfer . light``.
 
     Parameters
@@ -125,6 +142,9 @@ def shade(transfer, light, albedo, out=None, kind=None):
     kind : str, optional
         The transfer kind of a plain array (:mod:`prt.kinds`); inferred from its shape
         when None. A PackedTransfer carries its own.
+    view : (V, 3) array_like, float, optional
+        Unit directions from each vertex toward the viewer (world frame), for a
+        view-dependent kind (and only for one: the diffuse kinds take none).
 
     Returns
     -------
@@ -174,7 +194,8 @@ def shade(transfer, light, albedo, out=None, kind=None):
           or not out.flags.c_contiguous or not out.flags.writeable):
         raise PrtError(f"out must be a writeable C-contiguous ({V}, 3) float32 array")
 
-    bad = tk.shade(data, V, light, albedo, out, packed)
+    view = _check_view(tk, view, V)
+    bad = tk.shade(data, V, light, albedo, out, packed, view)
     if bad:
         raise PrtError(f"shading produced NaN/Inf at {bad} of {V} vertices: the transfer or "
                        "albedo contains NaN or Inf there (corrupt transfer file?), or the "

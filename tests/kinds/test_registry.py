@@ -62,7 +62,7 @@ def test_a_new_kind_enters_through_the_registry(rng):
         def pack(self, coeffs):
             return coeffs.sum(axis=2)  # the two halves are added once, at load
 
-        def shade(self, data, V, light, albedo, out, packed):
+        def shade(self, data, V, light, albedo, out, packed, view=None):
             T = data if packed else data.sum(axis=2)
             out[:] = albedo / np.pi * (T.astype(np.float64) @ light)
             return 0
@@ -80,3 +80,58 @@ def test_a_new_kind_enters_through_the_registry(rng):
             registry.register(Halved())
     finally:
         registry._KINDS.pop("test-halved")
+
+
+class _Facing(TransferKind):
+    """A view-dependent toy kind: (V, C) transfer dimmed by the view's cosine to +Y."""
+
+    name, shape_rule, members, view_dependent = "test-facing", "(V, C, 1)", ("coeffs",), True
+
+    def matches(self, shape):
+        return len(shape) == 3 and shape[2] == 1
+
+    def plain_shape(self, V, C):
+        return (V, C, 1)
+
+    def check(self, coeffs):
+        return coeffs.shape[0], coeffs.shape[1]
+
+    def pack(self, coeffs):
+        return coeffs[..., 0].copy()
+
+    def shade(self, data, V, light, albedo, out, packed, view=None):
+        T = data if packed else data[..., 0]
+        out[:] = (albedo / np.pi * (T.astype(np.float64) @ light)) * view[:, 1:2]
+        self.seen = view
+        return 0
+
+
+def test_a_view_dependent_kind_gets_the_view_and_the_renderer_supplies_it(rng):
+    from prt.geometry.camera import Camera
+    from prt.render.renderer import Renderer
+
+    kind = registry.register(_Facing())
+    try:
+        P = np.array([[-1.0, 0, -1], [1, 0, -1], [0, 0, 1]])
+        F = np.array([[0, 2, 1]])
+        T = rng.random((3, 1, 1)).astype(np.float32)
+        L = np.ones((1, 3))
+        with pytest.raises(PrtError, match="view-dependent: give the view"):
+            shade(T, L, np.ones(3))
+        view = np.tile([0.0, 0.6, 0.8], (3, 1))
+        np.testing.assert_allclose(shade(T, L, np.ones(3), view=view)[:, 0],
+                                   T[:, 0, 0] / np.pi * 0.6, rtol=1e-6)
+        with pytest.raises(PrtError, match="unit vectors"):
+            shade(T, L, np.ones(3), view=2 * view)
+        with pytest.raises(PrtError, match="view-independent"):
+            shade(T[..., 0], L, np.ones(3), view=view)
+        cam = Camera(origin=(0.0, 3.0, 0.5), target=(0.0, 0.0, 0.0), vfov=60.0, width=8,
+                     height=8)
+        r = Renderer(cam, P, F, T, np.ones(3), spp=1)
+        assert r.transfer.kind is kind
+        r.frame(L)
+        eye = np.array(cam.origin) - P
+        np.testing.assert_allclose(kind.seen, eye / np.linalg.norm(eye, axis=1)[:, None],
+                                   rtol=1e-12)
+    finally:
+        registry._KINDS.pop("test-facing")
