@@ -66,3 +66,14 @@ def write_bytes(path, data: bytes) -> None:
 def write_text(path, text: str) -> None:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     write_bytes(path, text.encode("utf-8"))
+
+
+def write_npy(path, array) -> None:
+    """Write ``array`` as a ``.npy`` file (no pickles) to ``path`` atomically."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.asarray(array), allow_pickle=False)
+    write_bytes(path, buf.getvalue())

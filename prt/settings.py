@@ -22,6 +22,11 @@ from prt.errors import ParamError
 MODE_KIND = {"unshadowed": "scalar", "shadowed": "scalar", "interreflected": "channel"}
 MODES = tuple(MODE_KIND)
 
+#: Largest Phong exponent of a glossy material: such a lobe is ~1 degree wide, far
+#: sharper than any order <= MAX_ORDER resolves (the precompute warns which order would
+#: hold a lobe), and the SH lobe tables grow like its square root.
+MAX_EXPONENT = 1e4
+
 #: Environment map layouts (docs/CONVENTIONS.md).
 LAYOUTS = ("latlong", "angular")
 

@@ -17,7 +17,7 @@ PRT = ROOT / "prt"
 LAYERS = [
     ("core", ("prt", "prt.errors", "prt._jit", "prt.atomic", "prt.constants", "prt.settings")),
     ("geometry", ("prt.geometry",)),
-    ("sh", ("prt.sh",)),
+    ("sh", ("prt.sh", "prt.sh.phong")),
     ("kinds", ("prt.kinds",)),
     ("io", ("prt.io",)),
     ("lighting", ("prt.lighting",)),

@@ -8,6 +8,7 @@ float32). The helpers here are shared with ``prt relight``.
 import logging
 from pathlib import Path
 
+from prt.atomic import write_npy
 from prt.cli import view
 from prt.cli.options import add_command
 from prt.errors import PrtError
@@ -41,6 +42,10 @@ def register(subparsers):
     p.add_argument("--dither", action="store_true", help="dither the 8-bit PNG output")
     p.add_argument("-o", "--output", required=True, metavar="IMAGE",
                    help="image to write: .png (display) or .exr (linear radiance)")
+    p.add_argument("--vertex-radiance", metavar="V.npy", default=None,
+                   help="also write each vertex's outgoing radiance toward the camera "
+                        "position, (V, 3) float32 linear RGB in the transfer file's vertex "
+                        "order, under the same (rotated) lighting")
     p.set_defaults(func=run, param_flags={"envmaps": "--envmap"})
     return p
 
@@ -56,6 +61,9 @@ def run(args):
         raise PrtError(f"-o {str(out)!r}: output must end in .png or .exr")
     if out.is_dir():
         raise PrtError(f"-o {str(out)!r} is a folder; give an image file name")
+    vr = None if args.vertex_radiance is None else Path(args.vertex_radiance)
+    if vr is not None and (vr.suffix.lower() != ".npy" or vr.is_dir()):
+        raise PrtError(f"--vertex-radiance {str(vr)!r}: give a .npy file name")
     t0 = time.perf_counter()
     sc, camera, data, renderer = view.load_view(args)
     q = view.lighting_rotation(args, sc)
@@ -69,6 +77,8 @@ def run(args):
     alpha = renderer.vbuffer.alpha if bg.kind == "transparent" else None
     image.save(out, img, exposure=args.exposure, tonemap=args.tonemap, dither=args.dither,
                alpha=alpha)
+    if vr is not None:
+        write_npy(vr, renderer.vertex_radiance(renderer.rotated(light, q)))
     tm = renderer.timings
     log.info("setup %.0f ms (scene, transfer, visibility buffer, projection); frame %.1f ms "
              "(shade %.2f, background %.2f, interpolate %.2f)", 1e3 * (t1 - t0),

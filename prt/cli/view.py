@@ -64,16 +64,27 @@ def load_view(args):
         camera = camera.resized(*parse_size(args.size))
     positive_int(args.spp, "spp", MAX_SPP)
     data = transferfile.load(args.transfer)
+    check_kind(sc, data, args.transfer)
     if data.scene_hash != sc.hash:
         # The transfer carries its own geometry, so the image is still consistent; only the
         # camera and lighting come from the (edited) scene.
         log.warning("%s was computed from another version of %s (scene hash differs); "
                     "rendering the transfer's own geometry", args.transfer, sc.path)
-    log.info("%s: %d vertices, %d faces, %s transfer, order %d, %s", args.transfer,
-             data.positions.shape[0], data.faces.shape[0], data.mode, data.order,
+    log.info("%s: %d vertices, %d faces, %s transfer (kind %s), order %d, %s", args.transfer,
+             data.positions.shape[0], data.faces.shape[0], data.mode, data.kind, data.order,
              data.coeffs.dtype)
     renderer = Renderer.from_transfer(data, camera, spp=args.spp)
     return sc, camera, data, renderer
+
+
+def check_kind(sc, data, path):
+    """A scene with glossy materials needs a glossy transfer file (a diffuse one would
+    render every object diffuse without a word)."""
+    from prt.kinds import registry
+
+    if sc.glossy and not registry.get(data.kind).view_dependent:
+        raise PrtError(f"{sc.path} has glossy materials but {path} holds diffuse transfer "
+                       f"(kind {data.kind}): re-run prt precompute on this scene")
 
 
 def envmap_paths(args, sc):

@@ -181,28 +181,37 @@ def spherical_fibonacci(n):
     return square_to_uniform_sphere(fibonacci_lattice(n))
 
 
-def base_sets(samples, n_sets):
+#: The hemisphere warps of the precompute's direction sets: cosine-weighted for diffuse
+#: transfer (the integrand carries the cosine), uniform in solid angle for glossy
+#: transfer matrices (whose integrand y_i y_j has no cosine: dividing by a cosine pdf
+#: would give infinite variance at the horizon).
+WARPS = {"cosine": square_to_cosine_hemisphere, "uniform": square_to_uniform_hemisphere}
+
+
+def base_sets(samples, n_sets, warp="cosine"):
     """The local-frame direction sets the precompute rotates onto each vertex.
 
-    Cached per (samples, n_sets); the returned array is read-only.
+    Cached per (samples, n_sets, warp); the returned array is read-only.
 
     Set j is the Fibonacci lattice shifted along u1 by (j + 0.5) / (n_sets * samples),
     a different position inside each of the ``samples`` strata, mapped to the
-    cosine-weighted hemisphere about +z.
+    hemisphere about +z by ``warp`` (a key of :data:`WARPS`: pdf cos / pi or 1 / 2 pi).
 
     Returns
     -------
     (n_sets, samples, 3) float64 unit vectors with z > 0.
     """
-    return _base_sets(positive_int(samples, "samples"), positive_int(n_sets, "n_sets"))
+    if warp not in WARPS:
+        raise PrtError(f"unknown warp {warp!r} (one of {', '.join(WARPS)})")
+    return _base_sets(positive_int(samples, "samples"), positive_int(n_sets, "n_sets"), warp)
 
 
 @functools.lru_cache(maxsize=8)
-def _base_sets(samples, n_sets):
+def _base_sets(samples, n_sets, warp):
     out = np.empty((n_sets, samples, 3))
     for j in range(n_sets):
         shift = ((j + 0.5) / (n_sets * samples) - 0.5 / samples, 0.0)
-        out[j] = square_to_cosine_hemisphere(fibonacci_lattice(samples, shift))
+        out[j] = WARPS[warp](fibonacci_lattice(samples, shift))
     out.flags.writeable = False
     return out
 

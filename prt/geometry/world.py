@@ -15,6 +15,7 @@ import numpy as np
 
 from prt.geometry import mesh as meshmod
 from prt.geometry import rotation
+from prt.geometry.material import Material
 from prt.geometry.normals import crease_normals, vertex_normals
 from prt.geometry.twins import TwinLayer
 
@@ -59,15 +60,29 @@ class SceneMesh(Surface):
         of it has a twin (same position, albedo and object id, negated normal), stored
         after all the original vertices, and every face (a, b, c) a twin (a', c', b')
         over the twin vertices, stored after all the original faces (:func:`with_twins`).
+    glossy : (V,) bool, vertices of glossy objects (:mod:`prt.geometry.material`);
+        default: none
+    specular : (V, 3) float32, linear RGB specular reflectance (0 where not glossy)
+    exponent : (V,) float32, Phong exponent (0 where not glossy)
     """
 
     names: list = field(default_factory=list)
     reports: list = field(default_factory=list)
     twins: TwinLayer | None = None
+    glossy: np.ndarray | None = None
+    specular: np.ndarray | None = None
+    exponent: np.ndarray | None = None
 
     def __post_init__(self):
         if self.twins is None:
             self.twins = TwinLayer.none(np.shape(self.faces)[0])
+        V = np.shape(self.positions)[0]
+        if self.glossy is None:
+            self.glossy = np.zeros(V, dtype=bool)
+        if self.specular is None:
+            self.specular = np.zeros((V, 3), dtype=np.float32)
+        if self.exponent is None:
+            self.exponent = np.zeros(V, dtype=np.float32)
 
 
 def with_twins(mesh: SceneMesh) -> SceneMesh:
@@ -99,7 +114,10 @@ def with_twins(mesh: SceneMesh) -> SceneMesh:
         object_id=np.concatenate([mesh.object_id, mesh.object_id[src]]),
         double_sided=np.concatenate([mesh.double_sided, np.ones(two.shape[0], bool)]),
         names=list(mesh.names), reports=list(mesh.reports),
-        twins=TwinLayer(face_twin, n_f))
+        twins=TwinLayer(face_twin, n_f),
+        glossy=np.concatenate([mesh.glossy, mesh.glossy[src]]),
+        specular=np.concatenate([mesh.specular, mesh.specular[src]]),
+        exponent=np.concatenate([mesh.exponent, mesh.exponent[src]]))
 
 
 def build(objects, ground=None, where="scene") -> SceneMesh:
@@ -110,9 +128,11 @@ def build(objects, ground=None, where="scene") -> SceneMesh:
     ----------
     objects : sequence of objects with ``name``, ``mesh`` (path), ``matrix`` (4, 4)
         object-to-world, ``albedo`` (3,), ``double_sided`` and ``crease_angle`` (degrees),
-        as :class:`prt.io.scene.SceneObject`
+        and optionally ``material`` (:class:`prt.geometry.material.Material`; its
+        ``diffuse`` is the albedo), as :class:`prt.io.scene.SceneObject`
     ground : optional, with ``center`` (3,), ``size`` (2,), ``resolution``, ``albedo``,
-        ``double_sided`` (:class:`prt.io.scene.Ground`); named "ground", last
+        ``double_sided``, optionally ``material`` (:class:`prt.io.scene.Ground`); named
+        "ground", last
     where : str, names the scene in mesh errors
     """
     parts = []
@@ -129,24 +149,35 @@ def build(objects, ground=None, where="scene") -> SceneMesh:
         # normals in world space, after the transform (non-uniform scale changes them and
         # the dihedral angles); hard edges split their vertices
         w, f, n, _ = crease_normals(w, f, obj.crease_angle)
-        parts.append((w, f, n, obj.albedo, obj.double_sided))
+        parts.append((w, f, n, _material(obj), obj.double_sided))
     if ground is not None:
         g = ground
         v, f = meshmod.ground_plane(g.center, g.size, g.resolution)
-        parts.append((v, f, vertex_normals(v, f), g.albedo, g.double_sided))
-    P, N, F, A, I, D = [], [], [], [], [], []
+        parts.append((v, f, vertex_normals(v, f), _material(g), g.double_sided))
+    P, N, F, A, I, D, G, S, E = [], [], [], [], [], [], [], [], []
     offset = 0
-    for k, (v, f, n, alb, two) in enumerate(parts):
+    for k, (v, f, n, mat, two) in enumerate(parts):
         P.append(v)
         N.append(n)
         F.append(f + offset)
-        A.append(np.broadcast_to(alb, v.shape))
+        A.append(np.broadcast_to(mat.diffuse, v.shape))
         I.append(np.full(v.shape[0], k, dtype=np.int32))
         D.append(np.full(f.shape[0], two, dtype=bool))
+        G.append(np.full(v.shape[0], mat.glossy, dtype=bool))
+        S.append(np.broadcast_to(mat.specular, v.shape))
+        E.append(np.full(v.shape[0], mat.exponent, dtype=np.float32))
         offset += v.shape[0]
     names = [o.name for o in objects] + (["ground"] if ground is not None else [])
     return with_twins(SceneMesh(
         positions=np.concatenate(P), normals=np.concatenate(N),
         faces=np.concatenate(F).astype(np.int64),
         albedo=np.concatenate(A).astype(np.float32), object_id=np.concatenate(I),
-        double_sided=np.concatenate(D), names=names, reports=reports))
+        double_sided=np.concatenate(D), names=names, reports=reports,
+        glossy=np.concatenate(G), specular=np.concatenate(S).astype(np.float32),
+        exponent=np.concatenate(E)))
+
+
+def _material(obj):
+    """An object's material; an object without one is diffuse with its albedo."""
+    mat = getattr(obj, "material", None)
+    return Material.make("diffuse", obj.albedo) if mat is None else mat

@@ -26,6 +26,7 @@ from prt.constants import SINGULAR_DET
 from prt.errors import ParamError, PrtError
 from prt.geometry import rotation, world
 from prt.geometry.camera import Camera
+from prt.geometry.material import Material
 from prt.geometry.mesh import SUFFIXES
 from prt.geometry.normals import CREASE_ANGLE
 from prt.io.tomlcheck import Context, albedo_of, bool_of, check_keys, file_of, vec_of
@@ -34,9 +35,10 @@ _TOP = ("camera", "lighting", "transfer", "object", "ground")
 _CAMERA = ("origin", "target", "up", "vfov", "width", "height")
 _LIGHTING = ("envmap", "layout", "rotate")
 _TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed")
-_OBJECT = ("name", "mesh", "albedo", "double_sided", "crease_angle", "translate", "rotate",
-           "scale", "matrix")
-_GROUND = ("center", "size", "resolution", "albedo", "double_sided")
+_OBJECT = ("name", "mesh", "albedo", "material", "double_sided", "crease_angle", "translate",
+           "rotate", "scale", "matrix")
+_GROUND = ("center", "size", "resolution", "albedo", "material", "double_sided")
+_MATERIAL = ("type", "diffuse", "specular", "exponent")
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,10 @@ class Lighting:
 @dataclass(frozen=True)
 class SceneObject:
     """One ``[[object]]``: mesh path (absolute), object-to-world matrix (4, 4), linear
-    RGB albedo (3,) in [0, 1], double-sided flag, crease angle in degrees (edges
-    sharper than it stay hard: :func:`prt.geometry.mesh.crease_normals`)."""
+    RGB albedo (3,) in [0, 1] (the material's diffuse reflectance), double-sided flag,
+    crease angle in degrees (edges sharper than it stay hard:
+    :func:`prt.geometry.mesh.crease_normals`), material
+    (:class:`prt.geometry.material.Material`; None: diffuse with ``albedo``)."""
 
     name: str
     mesh: Path
@@ -62,6 +66,7 @@ class SceneObject:
     albedo: np.ndarray
     double_sided: bool
     crease_angle: float = CREASE_ANGLE
+    material: Material | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,7 @@ class Ground:
     resolution: int
     albedo: np.ndarray
     double_sided: bool = False
+    material: Material | None = None
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,12 @@ class Scene:
     objects: tuple
     ground: Ground | None
     hash: str
+
+    @property
+    def glossy(self) -> bool:
+        """True when some object (or the ground) has a glossy material."""
+        parts = list(self.objects) + ([self.ground] if self.ground is not None else [])
+        return any(p.material is not None and p.material.glossy for p in parts)
 
     def build(self) -> "world.SceneMesh":
         """Load, clean and transform every object into one
@@ -213,10 +225,43 @@ def _object(ctx, k, data, base):
             or not 0.0 <= crease <= 180.0):
         raise ctx.error(table, "crease_angle",
                         f"crease_angle must be a number of degrees in [0, 180], got {crease!r}")
+    material = _material(ctx, table, data, (0.8, 0.8, 0.8))
     return SceneObject(name=name, mesh=path, matrix=_matrix(ctx, table, data),
-                       albedo=albedo_of(ctx, table, data, (0.8, 0.8, 0.8)),
+                       albedo=material.diffuse,
                        double_sided=bool_of(ctx, table, data, "double_sided", False),
-                       crease_angle=float(crease))
+                       crease_angle=float(crease), material=material)
+
+
+def _material(ctx, table, data, default_albedo):
+    """The ``material`` table of an object or the ground (prt.geometry.material), or a
+    diffuse material of its ``albedo`` when it has none."""
+    if "material" not in data:
+        return Material.make("diffuse", albedo_of(ctx, table, data, default_albedo))
+    if "albedo" in data:
+        raise ctx.error(table, "albedo", "give albedo or a material table, not both "
+                        "(the material's diffuse is the albedo)")
+    spec = data["material"]
+    if not isinstance(spec, dict):
+        raise ctx.error(table, "material", f"material must be a table, got {spec!r}")
+    for key in spec:
+        if key not in _MATERIAL:
+            raise ctx.error(table, "material", f"material: unknown key {key!r} (allowed: "
+                            f"{', '.join(_MATERIAL)})")
+    kind = spec.get("type")
+    if kind is None:
+        raise ctx.error(table, "material", "material needs a type (diffuse or glossy)")
+    if kind == "glossy":
+        missing = [k for k in ("diffuse", "specular", "exponent") if k not in spec]
+        if missing:
+            raise ctx.error(table, "material", f"a glossy material needs "
+                            f"{', '.join(missing)}")
+    args = {k: v for k, v in spec.items() if k != "type"}
+    if kind == "diffuse":
+        args.setdefault("diffuse", default_albedo)
+    try:
+        return Material.make(kind, **args)
+    except PrtError as exc:
+        raise ctx.error(table, "material", f"material: {exc}") from None
 
 
 def _ground(ctx, data):
@@ -229,9 +274,10 @@ def _ground(ctx, data):
     if isinstance(res, bool) or not isinstance(res, int) or res < 1:
         raise ctx.error("ground", "resolution", f"resolution must be a positive integer, "
                         f"got {res!r}")
-    return Ground(center=center, size=size, resolution=res,
-                  albedo=albedo_of(ctx, "ground", data, (0.7, 0.7, 0.7)),
-                  double_sided=bool_of(ctx, "ground", data, "double_sided", False))
+    material = _material(ctx, "ground", data, (0.7, 0.7, 0.7))
+    return Ground(center=center, size=size, resolution=res, albedo=material.diffuse,
+                  double_sided=bool_of(ctx, "ground", data, "double_sided", False),
+                  material=material)
 
 
 def scene_hash(scene_bytes, mesh_paths):

@@ -104,9 +104,10 @@ class TransferData(Surface):
             twins=getattr(mesh, "twins", None), kind=result.kind)
 
     def __post_init__(self):
-        self.coeffs = np.asarray(self.coeffs)
-        if self.coeffs.dtype not in (np.float32, np.float16):
-            self.coeffs = self.coeffs.astype(np.float32)
+        if not isinstance(getattr(self.coeffs, "kind", None), str):  # a bare array
+            self.coeffs = np.asarray(self.coeffs)
+            if self.coeffs.dtype not in (np.float32, np.float16):
+                self.coeffs = self.coeffs.astype(np.float32)
         self.positions = np.asarray(self.positions, dtype=np.float64)
         self.normals = np.asarray(self.normals, dtype=np.float32)
         self.faces = np.asarray(self.faces, dtype=np.int32)
@@ -133,9 +134,13 @@ def _check(d, where):
     problems = []
     if d.positions.ndim != 2 or d.positions.shape[1] != 3:
         problems.append(f"positions {d.positions.shape}")
-    if d.coeffs.shape != want:
-        problems.append(f"coeffs {d.coeffs.shape} (expected {want} for order {d.order}, "
-                        f"kind {kind.name})")
+    try:
+        bad = None if kind.check(d.coeffs) == (V, C) else ""
+    except PrtError as exc:
+        bad = f": {exc}"
+    if bad is not None:
+        problems.append(f"coeffs {np.shape(d.coeffs)} (expected {want} for order {d.order}, "
+                        f"kind {kind.name}{bad})")
     for name in ("normals", "albedo"):
         if getattr(d, name).shape != (V, 3):
             problems.append(f"{name} {getattr(d, name).shape}")

@@ -18,12 +18,16 @@ class TransferKind:
     shape_rule : str, the plain shape in words, e.g. ``"(V, C)"``
     members : tuple of str, the transfer-file members holding the plain form
     view_dependent : bool, whether :meth:`shade` needs the view directions
+    per_pixel : bool, whether images shade it per pixel (:mod:`prt.render.glossy`) from
+        :meth:`transferred` and :meth:`shade_diffuse` (the glossy kinds) instead of
+        interpolating per-vertex radiance
     """
 
     name = ""
     shape_rule = ""
     members = ()
     view_dependent = False
+    per_pixel = False
 
     def matches(self, shape) -> bool:
         """True when a plain array of ``shape`` is of this kind."""
@@ -51,6 +55,16 @@ class TransferKind:
         form; ``view`` (V, 3) float64 unit directions toward the viewer, given (and
         validated) exactly when the kind is view-dependent. Returns the number of
         non-finite results."""
+        raise NotImplementedError
+
+    def transferred(self, data, light, out=None):
+        """Per-pixel kinds: the transferred incident radiance (G, C, 3) float32 of their
+        view-dependent vertices for lighting (C, 3)."""
+        raise NotImplementedError
+
+    def shade_diffuse(self, data, n_vertices, light, albedo, out):
+        """Per-pixel kinds: out (V, 3) the radiance of the view-independent vertices (0 at
+        the others). Returns the number of non-finite results."""
         raise NotImplementedError
 
     def to_members(self, coeffs) -> dict:

@@ -34,7 +34,12 @@ def names():
 
 def infer(array):
     """The one kind whose shape rule accepts a plain coefficient array (used where a bare
-    array is given without its kind, e.g. ``shade(T, ...)`` on a numpy array)."""
+    array is given without its kind, e.g. ``shade(T, ...)`` on a numpy array); a
+    structured transfer (e.g. :class:`prt.kinds.glossy.GlossyTransfer`) names its own
+    kind in a ``kind`` attribute."""
+    named = getattr(array, "kind", None)
+    if isinstance(named, str):
+        return get(named)
     shape = getattr(array, "shape", None)
     found = [k for k in _KINDS.values() if shape is not None and k.matches(shape)]
     if len(found) != 1:

@@ -29,6 +29,7 @@ from prt.geometry.raycast import RayScene
 from prt.geometry.rays import trace_origin
 from prt.geometry.twins import TwinLayer
 from prt.render import background as backgrounds
+from prt.render.glossy import GlossyPixels
 from prt.render.vbuffer import DEFAULT_SPP, VisibilityBuffer
 from prt.sh.basis import evaluate
 from prt.sh.layout import order_of
@@ -74,6 +75,8 @@ class Renderer:
         face with a twin shows the twin (:mod:`prt.render.vbuffer`)
     kind : str, optional, the transfer kind of ``coeffs`` (:mod:`prt.kinds`; inferred
         from the shape when None)
+    normals : (V, 3) float, unit vertex normals; needed by a view-dependent kind, whose
+        surfaces are shaded per pixel (:mod:`prt.render.glossy`)
 
     Attributes
     ----------
@@ -85,10 +88,11 @@ class Renderer:
     """
 
     def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None,
-                 twins=None, kind=None):
-        coeffs = np.asarray(coeffs)
-        if coeffs.dtype not in (np.float32, np.float16):
-            coeffs = coeffs.astype(np.float32)
+                 twins=None, kind=None, normals=None):
+        if not isinstance(getattr(coeffs, "kind", None), str):  # a bare array
+            coeffs = np.asarray(coeffs)
+            if coeffs.dtype not in (np.float32, np.float16):
+                coeffs = coeffs.astype(np.float32)
         # Packed once here (the one copy) so every frame streams its kind's packed layout:
         # same results as the plain array, bit for bit, at memory speed.
         self.transfer = prepare(coeffs, kind)
@@ -129,11 +133,19 @@ class Renderer:
         # a view-dependent kind reads each vertex's direction toward the eye; fixed per
         # camera, like the visibility buffer
         self._view = None
+        self._pixels = None
         if self.transfer.kind.view_dependent:
             eye = np.asarray(camera.origin, dtype=np.float64) - positions_world
             norm = np.linalg.norm(eye, axis=1, keepdims=True)
             back = -np.asarray(camera.basis()[0], dtype=np.float64)  # a vertex at the eye
             self._view = np.where(norm > 0.0, eye / np.where(norm > 0.0, norm, 1.0), back)
+        if self.transfer.kind.per_pixel:
+            if normals is None or np.shape(normals) != (V, 3):
+                raise PrtError(f"a {self.transfer.kind.name} transfer is shaded per pixel: "
+                               f"give the ({V}, 3) vertex normals")
+            _, dirs = camera.rays(self.vbuffer.spp)
+            self._pixels = GlossyPixels(self.vbuffer, dirs, self.faces, normals, self.albedo,
+                                        self.transfer.data, self.order)
         self._basis = {}  # SH order -> (N, C) float32 basis at the background directions
         # Pixels where the background shows (some sample misses): the only ones whose
         # background is computed, since it is weighted by 1 - alpha.
@@ -146,7 +158,8 @@ class Renderer:
         albedo, twins). ``scene``: an Embree scene of the traced faces to share between
         renderers of the same geometry."""
         return cls(camera, data.positions, data.faces, data.coeffs, data.albedo, spp,
-                   scene=scene, twins=data.twins, kind=data.kind)
+                   scene=scene, twins=data.twins, kind=data.kind,
+                   normals=getattr(data, "normals", None))
 
     @property
     def shape(self):
@@ -154,9 +167,34 @@ class Renderer:
         return self.vbuffer.shape
 
     def vertex_radiance(self, light):
-        """Per-vertex outgoing radiance (V, 3) float32 for lighting (C', 3) (any order)."""
+        """Per-vertex outgoing radiance (V, 3) float32 for lighting (C', 3) (any order),
+        toward the camera position (view-dependent kinds)."""
         return shade(self.transfer, fit_order(light, self.transfer.n_coeffs), self.albedo,
                      out=self._radiance, view=self._view)
+
+    def _surface_radiance(self, light):
+        """What the visibility buffer interpolates: every vertex's radiance, or for a
+        view-dependent kind the diffuse vertices' (glossy ones 0, shaded per pixel)."""
+        if self._pixels is None:
+            return self.vertex_radiance(light)
+        light = fit_order(light, self.transfer.n_coeffs)
+        tk = self.transfer.kind
+        if tk.shade_diffuse(self.transfer.data, self.transfer.n_vertices, light,
+                            self.albedo, self._radiance):
+            raise PrtError("shading produced NaN/Inf: the transfer or albedo contains NaN "
+                           "or Inf (corrupt transfer file?)")
+        self._transferred = tk.transferred(self.transfer.data, light,
+                                           getattr(self, "_transferred", None))
+        return self._radiance
+
+    @staticmethod
+    def rotated(light, rotation=None):
+        """Lighting (C', 3) rotated by R (a unit quaternion (w, x, y, z) or a 3x3 matrix):
+        L'(w) = L(R^-1 w), via the SH rotation matrices; float64."""
+        light = np.asarray(light, dtype=np.float64)
+        if rotation is None:
+            return light
+        return rotation_matrix(rotation, order_of(light.shape[0])) @ light
 
     def _sh_basis(self, order):
         if order not in self._basis:
@@ -200,15 +238,15 @@ class Renderer:
         (H, W, 3) float32 linear radiance.
         """
         bg = backgrounds.Background() if background is None else background
-        light = np.asarray(light, dtype=np.float64)
         t0 = time.perf_counter()
-        if rotation is not None:
-            light = rotation_matrix(rotation, order_of(light.shape[0])) @ light
-        radiance = self.vertex_radiance(light)
+        light = self.rotated(light, rotation)
+        radiance = self._surface_radiance(light)
         t1 = time.perf_counter()
         back = self.background(bg, light, rotation, weights)
         t2 = time.perf_counter()
         img = self.vbuffer.resolve(self.faces, radiance, back, out)
+        if self._pixels is not None:
+            self._pixels.add(self._transferred, img)
         t3 = time.perf_counter()
         self.timings = {"shade": 1e3 * (t1 - t0), "background": 1e3 * (t2 - t1),
                         "interpolate": 1e3 * (t3 - t2)}

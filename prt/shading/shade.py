@@ -85,9 +85,10 @@ def _check_view(kind, view, V):
 
 
 def _kind_of(transfer, kind):
-    if not isinstance(transfer, np.ndarray):
-        raise PrtError(f"transfer must be a numpy array or PackedTransfer, got "
-                       f"{type(transfer).__name__}")
+    if not isinstance(transfer, np.ndarray) and not isinstance(
+            getattr(transfer, "kind", None), str):
+        raise PrtError(f"transfer must be a numpy array, a structured transfer of a kind "
+                       f"or a PackedTransfer, got {type(transfer).__name__}")
     return registry.infer(transfer) if kind is None else registry.get(kind)
 
 
@@ -171,7 +172,7 @@ def shade(transfer, light, albedo, out=None, kind=None, view=None):
     else:
         tk, data = _kind_of(transfer, kind), transfer
         V, C = tk.check(transfer)
-        if not transfer.flags.c_contiguous:
+        if isinstance(transfer, np.ndarray) and not transfer.flags.c_contiguous:
             raise PrtError("transfer must be C-contiguous (it is streamed in storage order);"
                            " use np.ascontiguousarray or prt.shading.shade.prepare once, "
                            "not per frame")

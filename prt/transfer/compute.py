@@ -22,19 +22,25 @@ described in :mod:`prt.transfer.sampler`, :mod:`prt.geometry.rays` and
 :mod:`prt.geometry.twins`.
 """
 
+import logging
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from prt.errors import ParamError
-from prt.settings import TransferSettings
+from prt.errors import ParamError, PrtError
+from prt.kinds.glossy import GlossyTransfer
+from prt.settings import MAX_ORDER, TransferSettings
+from prt.sh import gaunt, phong
 from prt.transfer import bounce as bouncer
-from prt.transfer.estimators import ESTIMATORS, RESULT_KEYS
+from prt.transfer import glossy as glossy_kernels
+from prt.transfer.estimators import ESTIMATORS, result_keys
 from prt.transfer.executor import ThreadExecutor
 from prt.transfer.plan import Plan, mesh_arrays
 from prt.transfer.sampler import unshadowed
 from prt.transfer.store import ChunkStore
+
+log = logging.getLogger("prt")
 
 
 @dataclass
@@ -45,7 +51,8 @@ class TransferResult:
     ----------
     coeffs : (V, C) float32 (kind ``scalar``: unshadowed, shadowed) or (V, C, 3) float32
         (kind ``channel``: interreflected, per linear RGB channel); C = order**2, ordered
-        l*(l+1)+m
+        l*(l+1)+m; for a mesh with glossy vertices a
+        :class:`prt.kinds.glossy.GlossyTransfer` (kinds ``glossy``, ``glossy_channel``)
     settings : prt.settings.TransferSettings, what was computed
     bounces : int, bounces actually applied (0 for the direct modes)
     rays : int, rays cast by this call (0 for unshadowed; a resumed run counts only
@@ -61,8 +68,10 @@ class TransferResult:
 
     @property
     def kind(self):
-        """The transfer kind of ``coeffs`` (:mod:`prt.kinds`)."""
-        return self.settings.kind
+        """The transfer kind of ``coeffs`` (:mod:`prt.kinds`): the mode's, or the glossy
+        kind a structured transfer names."""
+        named = getattr(self.coeffs, "kind", None)
+        return named if isinstance(named, str) else self.settings.kind
 
 
 def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None,
@@ -93,8 +102,9 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     arrays = mesh_arrays(mesh)
     t0 = time.perf_counter()
     if settings.mode == "unshadowed":
-        T = unshadowed(arrays.normals, settings.order).astype(np.float32)
-        return TransferResult(T, settings, 0, 0, time.perf_counter() - t0)
+        T = unshadowed(arrays.normals, settings.order)
+        coeffs = _with_matrices(mesh, arrays, settings, T.astype(np.float32), None, None)
+        return TransferResult(coeffs, settings, 0, 0, time.perf_counter() - t0)
     if executor is not None and threads is not None:
         raise ParamError("threads", "and executor exclude each other: the executor has its own")
     executor = ThreadExecutor(threads) if executor is None else executor
@@ -104,16 +114,16 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     t0 = time.perf_counter()
     V, C = arrays.positions.shape[0], settings.order ** 2
     T0 = np.empty((V, C))
-    rows = [None] * len(plan.bounds)
-    keys = RESULT_KEYS[settings.mode]
+    parts = [None] * len(plan.bounds)
     todo = []
     for i, (lo, hi) in enumerate(plan.bounds):
         got = store.load(i) if store is not None else None
+        keys = result_keys(settings.mode, bool(arrays.glossy[lo:hi].any()))
         if got is None or got.get("T", np.empty(0)).shape != (hi - lo, C) or not (
                 set(keys) <= set(got)):
             todo.append(i)  # missing, or not what this job writes: compute it
             continue
-        _collect(i, got, plan, T0, rows)
+        _collect(i, got, plan, T0, parts)
         if progress is not None:
             progress(plan.rays(i))
     for i, res in executor.run(ESTIMATORS[settings.mode], (plan.geometry, settings),
@@ -121,16 +131,18 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
         i = todo[i]
         if store is not None:
             store.save(i, res)
-        _collect(i, res, plan, T0, rows)
+        _collect(i, res, plan, T0, parts)
         if progress is not None:
             progress(plan.rays(i))
 
     if settings.mode == "interreflected":
+        rows = [(p["indptr"], p["indices"], p["data"]) for p in parts]
         indptr, indices, data = bouncer.assemble(rows, plan.bounds)
         coeffs, applied = bouncer.bounce(T0, arrays.albedo, indptr, indices, data,
                                          settings.bounces, settings.tolerance)
     else:
         coeffs, applied = T0.astype(np.float32), 0
+    coeffs = _with_matrices(mesh, arrays, settings, coeffs, parts, plan)
     seconds = time.perf_counter() - t0
     if store is not None:
         store.clear()
@@ -138,8 +150,64 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
                           seconds)
 
 
-def _collect(i, res, plan, T0, rows):
+def _warn_sharp(mesh, g, order):
+    """Warn once per glossy exponent that the order cannot hold: which order keeps 99% of
+    the lobe's energy (:func:`prt.sh.phong.energy_order`)."""
+    exponent = np.asarray(mesh.exponent)[g]
+    names = list(getattr(mesh, "names", []))
+    ids = np.asarray(getattr(mesh, "object_id", np.zeros(len(mesh.exponent), int)))[g]
+    for e in np.unique(exponent):
+        need = phong.energy_order(float(e))
+        if need is not None and need <= order:
+            continue
+        who = sorted({names[i] if i < len(names) else str(i) for i in ids[exponent == e]})
+        log.warning("glossy exponent %g (%s) is too sharp for order %d, which keeps %.0f%% of "
+                    "the lobe's energy: order %s keeps 99%%", e, ", ".join(who), order,
+                    100 * phong.lobe_energy(float(e), order),
+                    need if need is not None else f"above {MAX_ORDER}")
+
+
+def _collect(i, res, plan, T0, parts):
     lo, hi = plan.bounds[i]
     T0[lo:hi] = res["T"]
-    if "indptr" in res:
-        rows[i] = (res["indptr"], res["indices"], res["data"])
+    parts[i] = {k: v for k, v in res.items() if k != "T"}
+
+
+def _with_matrices(mesh, arrays, settings, vector, parts, plan):
+    """``vector`` unchanged for a diffuse scene; with glossy vertices, the
+    :class:`prt.kinds.glossy.GlossyTransfer` of their matrices (:mod:`prt.transfer.glossy`):
+    the identity when unshadowed, else the Gaunt contraction of the chunks' visibility,
+    plus the interreflected light gathered from the converged diffuse transfer."""
+    g = np.flatnonzero(arrays.glossy)
+    if not g.size:
+        return vector
+    order, C = settings.order, settings.order ** 2
+    _warn_sharp(mesh, g, order)
+    if parts is None:
+        M = np.broadcast_to(np.eye(C, dtype=np.float32), (g.size, C, C)).copy()
+    else:
+        vis = np.concatenate([p["vis"] for p in parts if "vis" in p])
+        M = gaunt.contract(vis, order)
+        if settings.mode == "interreflected":
+            M = glossy_kernels.interreflect(M, [p for p in parts if "vis" in p],
+                                            arrays.faces, vector, arrays.albedo, order,
+                                            settings.samples)
+        M = M.astype(np.float32)
+    rows = np.full(arrays.glossy.shape[0], -1, dtype=np.int32)
+    rows[g] = np.arange(g.size, dtype=np.int32)
+    specular, exponent = _material(mesh, arrays.glossy.shape[0])
+    return GlossyTransfer(vector, M, rows, arrays.normals[g].astype(np.float32),
+                          specular[g], exponent[g])
+
+
+def _material(mesh, V):
+    """The mesh's glossy parameters: specular (V, 3) and exponent (V,) float32."""
+    specular = np.asarray(getattr(mesh, "specular", None), dtype=np.float32)
+    exponent = np.asarray(getattr(mesh, "exponent", None), dtype=np.float32)
+    if specular.shape != (V, 3) or exponent.shape != (V,):
+        raise PrtError(f"a mesh with glossy vertices needs specular ({V}, 3) and exponent "
+                       f"({V},), got {specular.shape} and {exponent.shape}")
+    if not (np.all(np.isfinite(specular)) and np.all(np.isfinite(exponent))
+            and specular.min() >= 0 and specular.max() <= 1 and exponent.min() >= 0):
+        raise PrtError("mesh specular must be finite in [0, 1] and exponents finite >= 0")
+    return specular, exponent

@@ -21,7 +21,8 @@ import numpy as np
 
 from prt._jit import jit
 from prt.geometry.raycast import RayScene
-from prt.geometry.twins import hit_side
+from prt.transfer import glossy as glossy_kernels
+from prt.transfer.glossy import hit_weights
 from prt.transfer.sampler import sampler
 
 _SCENES = {}  # geometry hash -> RayScene, per process
@@ -44,36 +45,56 @@ def ray_scene(geometry):
         return scene
 
 
-def shadowed_chunk(geometry, settings, lo, hi):
-    """Shadowed transfer of vertices lo..hi-1: ``{"T": (hi-lo, C) float64}``."""
+def _cast(geometry, settings, lo, hi):
+    """The sampler, rays (O, D, frames R, sets J) and the chunk's glossy rows (local
+    int64 indices) of vertices lo..hi-1."""
     smp = sampler(settings.samples, settings.order)
+    glossy = geometry.glossy
     O, D, R, J = smp.rays(geometry.origins, geometry.normals, geometry.eps, lo, hi,
-                          settings.seed)
+                          settings.seed, glossy)
+    return smp, O, D, R, J, np.flatnonzero(glossy[lo:hi]).astype(np.int64)
+
+
+def _project(smp, free, R, J, geometry, lo, hi, rows):
+    """Transfer vectors of the chunk, and the glossy rows' visibility coefficients."""
+    normals = geometry.normals[lo:hi]
+    T = smp.project(free, R, J, normals)
+    if not rows.size:
+        return {"T": T}
+    T[rows], vis = glossy_kernels.project(smp, free, R, J, normals, rows)
+    return {"T": T, "vis": vis}
+
+
+def shadowed_chunk(geometry, settings, lo, hi):
+    """Shadowed transfer of vertices lo..hi-1: ``{"T": (hi-lo, C) float64}``, and for
+    the glossy ones ``"vis"`` (G_chunk, (2N-1)^2) (:mod:`prt.transfer.glossy`)."""
+    smp, O, D, R, J, rows = _cast(geometry, settings, lo, hi)
     free = ~ray_scene(geometry).occluded(O, D, parallel=False, validate=False)
-    return {"T": smp.project(free, R, J, geometry.normals[lo:hi])}
+    return _project(smp, free, R, J, geometry, lo, hi, rows)
 
 
 def interreflected_chunk(geometry, settings, lo, hi):
     """Direct transfer ``T`` (hi-lo, C) float64 and bounce-operator rows (CSR:
     ``indptr`` (hi-lo+1,) int64, ``indices`` int32, ``data`` float32) of vertices
-    lo..hi-1."""
-    smp = sampler(settings.samples, settings.order)
-    O, D, R, J = smp.rays(geometry.origins, geometry.normals, geometry.eps, lo, hi,
-                          settings.seed)
+    lo..hi-1; for the glossy ones also ``vis`` and their gathering hits (``hptr``,
+    ``hface``, ``hbary``, ``hdir``: :func:`prt.transfer.glossy.hits`)."""
+    smp, O, D, R, J, rows = _cast(geometry, settings, lo, hi)
     hits = ray_scene(geometry).intersect(O, D, parallel=False, validate=False)
-    free = hits.prim < 0
-    T = smp.project(free, R, J, geometry.normals[lo:hi])
+    out = _project(smp, hits.prim < 0, R, J, geometry, lo, hi, rows)
     V = geometry.positions.shape[0]
     slot = getattr(_LOCAL, "slot", None)
     if slot is None or slot.shape[0] != V:
         slot = _LOCAL.slot = np.full(V, -1, dtype=np.int64)
     indptr = np.empty(hi - lo + 1, dtype=np.int64)
-    cols = np.empty(3 * (free.shape[0] - int(np.count_nonzero(free))), np.int32)
+    cols = np.empty(3 * int(np.count_nonzero(hits.prim >= 0)), np.int32)
     vals = np.empty(cols.shape[0])
+    wts = glossy_kernels.ray_weights(geometry.glossy[lo:hi], J, smp)
     nnz = _hit_rows_kernel(hits.prim, hits.u, hits.v, D, geometry.faces, geometry.fnormal,
-                           geometry.face_twin, settings.samples, slot, indptr, cols, vals)
-    return {"T": T, "indptr": indptr, "indices": cols[:nnz].copy(),
-            "data": vals[:nnz].astype(np.float32)}
+                           geometry.face_twin, wts, slot, indptr, cols, vals)
+    out.update(indptr=indptr, indices=cols[:nnz].copy(), data=vals[:nnz].astype(np.float32))
+    if rows.size:
+        out.update(glossy_kernels.hits(hits, D, geometry, rows, settings.samples))
+    return out
 
 
 #: The estimator of each ray-traced mode (``unshadowed`` is a closed form, no chunks).
@@ -82,22 +103,33 @@ ESTIMATORS = {"shadowed": shadowed_chunk, "interreflected": interreflected_chunk
 #: Arrays each mode's chunk result holds (a stored chunk without them is recomputed).
 RESULT_KEYS = {"shadowed": ("T",), "interreflected": ("T", "indptr", "indices", "data")}
 
+#: What a chunk with glossy vertices holds in addition.
+GLOSSY_KEYS = {"shadowed": ("vis",), "interreflected": ("vis", "hptr", "hface", "hbary",
+                                                        "hdir")}
+
+
+def result_keys(mode, glossy):
+    """The arrays a chunk of ``mode`` must hold; ``glossy``: whether it has glossy
+    vertices."""
+    return RESULT_KEYS[mode] + (GLOSSY_KEYS[mode] if glossy else ())
+
 
 @jit
-def _hit_rows_kernel(prim, u, v, D, faces, fnormal, twin, S, slot, indptr, cols, vals):
+def _hit_rows_kernel(prim, u, v, D, faces, fnormal, twin, wts, slot, indptr, cols, vals):
     """Rows of the bounce operator for the B = len(indptr) - 1 vertices of a chunk.
 
     For each hit that may gather (front of a face, or back of a face with a twin,
-    ``twin[p] >= 0``) the three vertices of the gathering face get weight bary / S;
-    equal columns are merged, in the order of their first hit (deterministic).
+    ``twin[p] >= 0``) the three vertices of the gathering face get weight bary * wts[r]
+    (1 / S for cosine-sampled rays, :func:`prt.transfer.glossy.ray_weights`); equal
+    columns are merged, in the order of their first hit (deterministic).
     ``slot`` (V,) int64 is a workspace that must hold -1 everywhere on entry, and does
     again on return (each row resets what it used: no O(V) pass per chunk). Writes
     indptr (B+1,) and the first indptr[B] entries of cols/vals; returns nnz.
     """
     B = indptr.shape[0] - 1
+    S = prim.shape[0] // B if B else 0
     nnz = 0
     indptr[0] = 0
-    inv_s = 1.0 / S
     for b in range(B):
         start = nnz
         for k in range(S):
@@ -107,18 +139,8 @@ def _hit_rows_kernel(prim, u, v, D, faces, fnormal, twin, S, slot, indptr, cols,
                 continue
             facing = (D[r, 0] * fnormal[p, 0] + D[r, 1] * fnormal[p, 1]
                       + D[r, 2] * fnormal[p, 2])
-            # float32 barycentrics can stray ~1e-7 outside the triangle: clamp and
-            # renormalise so the weights stay a convex combination (energy bound)
-            bu = max(np.float64(u[r]), 0.0)
-            bv = max(np.float64(v[r]), 0.0)
-            b0 = max(1.0 - bu - bv, 0.0)
-            scale = inv_s / (b0 + bu + bv)
-            b0 *= scale
-            bu *= scale
-            bv *= scale
-            # the back of a face gathers from its twin (u, v swapped for the reversed
-            # winding); the back of a single-sided face reflects nothing, still blocks
-            p, bu, bv = hit_side(p, facing, bu, bv, twin)
+            # the back of a single-sided face reflects nothing (p < 0), still blocks
+            p, b0, bu, bv = hit_weights(p, facing, u[r], v[r], twin, wts[r])
             if p < 0:
                 continue
             for q in range(3):

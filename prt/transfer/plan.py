@@ -48,7 +48,9 @@ class MeshArrays:
     """The validated arrays of a scene mesh (world space).
 
     positions, normals (unit), albedo (V, 3) float64; faces (F, 3) int64;
-    double_sided (F,) bool; twins :class:`prt.geometry.twins.TwinLayer`.
+    double_sided (F,) bool; twins :class:`prt.geometry.twins.TwinLayer`; glossy (V,)
+    bool, the vertices with a glossy material (they get transfer matrices,
+    :mod:`prt.transfer.glossy`).
     """
 
     positions: np.ndarray
@@ -57,13 +59,16 @@ class MeshArrays:
     albedo: np.ndarray
     double_sided: np.ndarray
     twins: TwinLayer
+    glossy: np.ndarray
 
     def hash(self) -> str:
         """sha256 (hex) of every array and the traced-face count."""
         h = hashlib.sha256()
         h.update(str(self.twins.n_traced).encode())
+        # the glossy mask only when some vertex is glossy: diffuse jobs keep their keys
+        extra = (self.glossy,) if self.glossy.any() else ()
         for a in (self.positions, self.normals, self.faces, self.albedo, self.double_sided,
-                  self.twins.face_twin.astype(np.int64)):
+                  self.twins.face_twin.astype(np.int64), *extra):
             h.update(str(a.shape).encode())
             h.update(np.ascontiguousarray(a).tobytes())
         return h.hexdigest()
@@ -105,7 +110,11 @@ def mesh_arrays(mesh) -> MeshArrays:
     if np.any(two[:n] & (twins.face_twin[:n] < 0)):
         log.warning("mesh has double-sided faces without twins: their backs reflect "
                     "nothing (build it with prt.geometry.world.with_twins)")
-    return MeshArrays(P, N, F, A, two, twins)
+    glossy = getattr(mesh, "glossy", None)
+    glossy = np.zeros(V, np.bool_) if glossy is None else np.ascontiguousarray(glossy, np.bool_)
+    if glossy.shape != (V,):
+        raise PrtError(f"mesh glossy flags must be ({V},), got {glossy.shape}")
+    return MeshArrays(P, N, F, A, two, twins, glossy)
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,6 +134,7 @@ class Geometry:
     traced_faces : (F_traced, 3) int64, the faces put into Embree
     fnormal : (F_traced, 3) float64, winding normals (unnormalised) of the traced faces
     face_twin : (F,) int32, the twin layer
+    glossy : (V,) bool, vertices that get transfer matrices
     """
 
     key: str
@@ -136,6 +146,7 @@ class Geometry:
     traced_faces: np.ndarray
     fnormal: np.ndarray
     face_twin: np.ndarray
+    glossy: np.ndarray
 
     @classmethod
     def of(cls, arrays: MeshArrays):
@@ -144,7 +155,8 @@ class Geometry:
         traced = np.ascontiguousarray(arrays.faces[:arrays.twins.n_traced])
         return cls(key=arrays.hash(), positions=P, normals=arrays.normals, origins=origins,
                    eps=eps, faces=arrays.faces, traced_faces=traced,
-                   fnormal=face_areas(P, traced)[1], face_twin=arrays.twins.face_twin)
+                   fnormal=face_areas(P, traced)[1], face_twin=arrays.twins.face_twin,
+                   glossy=arrays.glossy)
 
 
 def chunk_vertices(n_vertices, samples, chunk_rays=None):

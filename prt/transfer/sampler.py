@@ -29,9 +29,11 @@ from prt.sh.basis import eval_into  # numba-callable basis kernel
 
 
 @jit
-def _rays_kernel(P, N, eps, lo, hi, base, seed, O, D, R, J):
+def _rays_kernel(P, N, eps, lo, hi, base, ubase, glossy, seed, O, D, R, J):
     """Origins O and directions D (float32, ((hi-lo)*S, 3)) of vertices lo..hi-1; R
-    ((hi-lo), 3, 3) and J ((hi-lo),) receive each vertex's frame and base-set index."""
+    ((hi-lo), 3, 3) and J ((hi-lo),) receive each vertex's frame and base-set index.
+    Vertices with ``glossy[v]`` take their directions from the uniform sets ``ubase``,
+    the others from the cosine-weighted ``base`` (same shape)."""
     S = base.shape[1]
     n_sets = base.shape[0]
     for b in range(hi - lo):
@@ -42,9 +44,10 @@ def _rays_kernel(P, N, eps, lo, hi, base, seed, O, D, R, J):
         ox = P[v, 0] + eps[v] * nx
         oy = P[v, 1] + eps[v] * ny
         oz = P[v, 2] + eps[v] * nz
+        src = ubase if glossy[v] else base
         for k in range(S):
             r = b * S + k
-            lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
+            lx, ly, lz = src[j, k, 0], src[j, k, 1], src[j, k, 2]
             O[r, 0] = ox
             O[r, 1] = oy
             O[r, 2] = oz
@@ -111,15 +114,25 @@ class Sampler:
         self.base = base_sets(samples, N_BASE_SETS)
         self.lam = zonal.clamped_cosine(order)
 
-    def rays(self, P, N, eps, lo, hi, seed):
+    @functools.cached_property
+    def ubase(self):
+        """The uniform-hemisphere sets of glossy vertices (:mod:`prt.transfer.glossy`)."""
+        return base_sets(self.samples, N_BASE_SETS, "uniform")
+
+    def rays(self, P, N, eps, lo, hi, seed, glossy=None):
         """Ray origins O and directions D ((hi-lo)*S, 3) float32 of vertices lo..hi-1
-        (origins P + eps N), each vertex's frame R (hi-lo, 3, 3) and base set J."""
+        (origins P + eps N), each vertex's frame R (hi-lo, 3, 3) and base set J.
+        ``glossy`` (V,) bool, optional: vertices that cast uniform-hemisphere rays."""
         B, S = hi - lo, self.samples
         O = np.empty((B * S, 3), dtype=np.float32)
         D = np.empty((B * S, 3), dtype=np.float32)
         R = np.empty((B, 3, 3))
         J = np.empty(B, dtype=np.int64)
-        _rays_kernel(P, N, eps, lo, hi, self.base, seed, O, D, R, J)
+        if glossy is None or not glossy[lo:hi].any():
+            glossy, ubase = np.zeros(hi, dtype=np.bool_), self.base
+        else:
+            ubase = self.ubase
+        _rays_kernel(P, N, eps, lo, hi, self.base, ubase, glossy, seed, O, D, R, J)
         return O, D, R, J
 
     def project(self, free, R, J, normals):

@@ -11,12 +11,13 @@ from prt.shading.shade import prepare, shade
 
 
 def test_built_in_kinds():
-    assert registry.names()[:2] == ("scalar", "channel")
+    assert set(registry.names()) == {"scalar", "channel", "glossy", "glossy_channel"}
     s, c = registry.get("scalar"), registry.get("channel")
     assert s.plain_shape(10, 9) == (10, 9) and c.plain_shape(10, 9) == (10, 9, 3)
     assert s.members == c.members == ("coeffs",)
-    with pytest.raises(PrtError, match="unknown transfer kind 'glossy'.*scalar, channel"):
-        registry.get("glossy")
+    assert registry.get("glossy").view_dependent and not s.view_dependent
+    with pytest.raises(PrtError, match="unknown transfer kind 'hologram'.*scalar, channel"):
+        registry.get("hologram")
 
 
 @pytest.mark.parametrize(("shape", "name"), [((7, 9), "scalar"), ((7, 9, 3), "channel")])

@@ -87,7 +87,8 @@ def test_kernels_match_their_python_versions(scene):
     smp = sampler.Sampler(8, 3)
     P, N = scene.positions, scene.normals
     eps = rays.ray_offsets(P)
-    args = (P, N, eps, 3, 7, smp.base, 5)
+    glossy = np.arange(P.shape[0]) % 2 == 0  # both kinds of vertex in the range
+    args = (P, N, eps, 3, 7, smp.base, smp.ubase, glossy, 5)
     outs = [[np.empty((32, 3), np.float32), np.empty((32, 3), np.float32),
              np.empty((4, 3, 3)), np.empty(4, np.int64)] for _ in range(2)]
     sampler._rays_kernel(*args, *outs[0])
@@ -113,7 +114,7 @@ def test_kernels_match_their_python_versions(scene):
     for k in (estimators._hit_rows_kernel, estimators._hit_rows_kernel.py_func):
         ip, c, w = np.empty(5, np.int64), np.empty(96, np.int32), np.empty(96)
         slot = np.full(len(P), -1, np.int64)
-        nnz = k(prim, u, v, D, scene.faces, fn, twin, 8, slot, ip, c, w)
+        nnz = k(prim, u, v, D, scene.faces, fn, twin, np.full(32, 1.0 / 8), slot, ip, c, w)
         assert np.all(slot == -1)  # the workspace is left clean for the next chunk
         res.append((ip.copy(), c[:nnz].copy(), w[:nnz].copy()))
     for a, b in zip(*res, strict=True):

@@ -1,0 +1,179 @@
+"""Per-pixel shading of glossy surfaces: the view-dependent part of a frame.
+
+A glossy vertex's light depends on the view, so it is not interpolated as a colour
+(Gouraud highlights would smear across triangles). Instead the *transferred radiance*
+L_T (C, 3) per glossy vertex (:meth:`prt.kinds.glossy.GlossyKind.transferred`, one
+matrix-vector product per vertex per frame) is interpolated, and the BRDF is evaluated at
+each camera sample's own view direction wo and interpolated shading normal n (the
+barycentric blend of the vertex normals, renormalised):
+
+    pixel += (1/spp) sum over samples s on glossy faces of
+             sum_q w_sq <L_T[v_q], g(n_s, wo_s)>,    g = rho_d / pi a(n) + rho_s s(n, wo)
+
+(:mod:`prt.sh.phong`; exact for band-limited L_T). g depends only on the camera, so it is
+computed once per camera, like the visibility buffer, and folded by linearity into one
+(C, 3) weight per (pixel, vertex) pair: G[p, v] = (1/spp) sum over the pixel's samples of
+w_sv g_s. A frame then costs C * 3 multiply-adds per pair, ~3.5 pairs per covered
+pixel, whatever the sample count. Diffuse vertices of the same scene keep the Gouraud
+path (:mod:`prt.render.vbuffer`, their radiance) and the two images add.
+"""
+
+import numpy as np
+from numba import prange
+
+from prt._jit import jit, pjit
+from prt.kinds.glossy import brdf_coefficients
+
+#: Camera samples whose BRDF coefficients are computed at once (bounds the temporary
+#: (n, C, 3) float64 array to ~100 MB at order 5).
+_SAMPLE_BLOCK = 1 << 16
+
+
+@jit
+def _count_pairs(ptr, verts):
+    """Distinct vertices per pixel: ptr (P+1,) over the flat (n, 3) ``verts``."""
+    counts = np.zeros(ptr.shape[0] - 1, np.int64)
+    for p in range(ptr.shape[0] - 1):
+        seen = np.empty(3 * (ptr[p + 1] - ptr[p]), np.int64)
+        n = 0
+        for s in range(ptr[p], ptr[p + 1]):
+            for q in range(3):
+                v = verts[s, q]
+                new = True
+                for k in range(n):
+                    if seen[k] == v:
+                        new = False
+                        break
+                if new:
+                    seen[n] = v
+                    n += 1
+        counts[p] = n
+    return counts
+
+
+@jit
+def _fold_pairs(ptr, verts, weights, coef, eptr, erow, eG):
+    """eG[e] = sum over the pixel's samples s and corners q with verts[s, q] = erow[e] of
+    weights[s, q] coef[s] (eptr from :func:`_count_pairs`)."""
+    for p in range(ptr.shape[0] - 1):
+        n = 0
+        e0 = eptr[p]
+        for s in range(ptr[p], ptr[p + 1]):
+            for q in range(3):
+                v = verts[s, q]
+                at = -1
+                for k in range(n):
+                    if erow[e0 + k] == v:
+                        at = k
+                        break
+                if at < 0:
+                    at = n
+                    erow[e0 + n] = v
+                    eG[e0 + n] = 0.0
+                    n += 1
+                w = weights[s, q]
+                for i in range(coef.shape[1]):
+                    for c in range(3):
+                        eG[e0 + at, i, c] += w * coef[s, i, c]
+
+
+#: Pixels per parallel task of :func:`_frame_kernel`.
+_PIXELS = 256
+
+
+@pjit
+def _frame_kernel(pix, eptr, erow, eG, LT, out):
+    """out[pix[p]] += sum over the pixel's pairs e of <LT[erow[e]], eG[e]> per channel.
+
+    The (C, 3) rows are multiplied element by element into one accumulator per pixel (a
+    contiguous multiply-add that vectorises) and reduced once per pixel, not per pair."""
+    K = LT.shape[1] * 3
+    LTf = LT.reshape(LT.shape[0], K)  # flat rows: one contiguous loop per pair
+    eGf = eG.reshape(eG.shape[0], K)
+    n_blocks = (pix.shape[0] + _PIXELS - 1) // _PIXELS
+    for blk in prange(n_blocks):
+        acc = np.empty(K)  # one allocation per block of pixels
+        for p in range(blk * _PIXELS, min(pix.shape[0], (blk + 1) * _PIXELS)):
+            acc[:] = 0.0
+            for e in range(eptr[p], eptr[p + 1]):
+                v = erow[e]
+                for k in range(K):
+                    acc[k] += LTf[v, k] * eGf[e, k]
+            r = 0.0
+            g = 0.0
+            b = 0.0
+            for i in range(K // 3):
+                r += acc[3 * i]
+                g += acc[3 * i + 1]
+                b += acc[3 * i + 2]
+            k = pix[p]
+            out[k, 0] += r
+            out[k, 1] += g
+            out[k, 2] += b
+
+
+class GlossyPixels:
+    """The per-camera weights of the glossy samples of one visibility buffer.
+
+    Parameters
+    ----------
+    vbuffer : prt.render.vbuffer.VisibilityBuffer (face ids over all faces, twins too)
+    directions : (H*W*spp, 3) float, the camera's unit sample directions, in the
+        buffer's sample order (:meth:`prt.geometry.camera.Camera.rays`)
+    faces : (F, 3) int, normals : (V, 3) unit vertex normals, albedo : (V, 3) diffuse
+    data : prt.kinds.glossy.GlossyTransfer
+    order : int, the transfer's SH order
+
+    Attributes
+    ----------
+    pixels : (P,) int64, flat indices of the pixels some glossy sample covers
+    nbytes : int, bytes a frame reads from the weights
+    """
+
+    def __init__(self, vbuffer, directions, faces, normals, albedo, data, order):
+        H, W = vbuffer.shape
+        S = vbuffer.spp
+        prim = vbuffer.prim.reshape(-1)
+        rows = np.asarray(data.rows)
+        faces = np.asarray(faces, np.int64)
+        hit = np.flatnonzero(prim >= 0)
+        hit = hit[rows[faces[prim[hit], 0]] >= 0]  # faces of glossy objects
+        f = prim[hit]
+        u = vbuffer.u.reshape(-1)[hit].astype(np.float64)
+        v = vbuffer.v.reshape(-1)[hit].astype(np.float64)
+        w = np.stack([1.0 - u - v, u, v], axis=1)
+        corners = faces[f]
+        grow = rows[corners]  # (n, 3) glossy rows of the corners
+        C = order * order
+        coef = np.empty((hit.shape[0], C, 3), np.float32)
+        normals = np.asarray(normals, np.float64)
+        albedo = np.asarray(albedo, np.float64)
+        d = np.asarray(directions, np.float64).reshape(-1, 3)
+        for lo in range(0, hit.shape[0], _SAMPLE_BLOCK):
+            sl = slice(lo, lo + _SAMPLE_BLOCK)
+            n = np.einsum("sq,sqk->sk", w[sl], normals[corners[sl]])
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            r0 = grow[sl, 0]  # one object per face: its first corner's material
+            coef[sl] = brdf_coefficients(n, -d[hit[sl]], albedo[corners[sl, 0]],
+                                         data.specular[r0], data.exponent[r0], order)
+        pixel = hit // S
+        self.pixels, first = np.unique(pixel, return_index=True)
+        ptr = np.append(first, hit.shape[0]).astype(np.int64)
+        counts = _count_pairs(ptr, grow)
+        self._eptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._erow = np.empty(self._eptr[-1], np.int64)
+        self._eG = np.empty((self._eptr[-1], C, 3), np.float32)
+        _fold_pairs(ptr, grow, (w / S).astype(np.float32), coef, self._eptr, self._erow,
+                    self._eG)
+        self.shape = (H, W)
+
+    @property
+    def nbytes(self):
+        return int(self._eG.nbytes + self._erow.nbytes + self._eptr.nbytes)
+
+    def add(self, transferred, img):
+        """img (H, W, 3) float32 += the glossy radiance, from the transferred radiance
+        (G, C, 3) float32 of this frame's lighting; returns img."""
+        flat = img.reshape(-1, 3)
+        _frame_kernel(self.pixels, self._eptr, self._erow, self._eG, transferred, flat)
+        return img

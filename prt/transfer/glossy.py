@@ -1,0 +1,229 @@
+"""Glossy transfer matrices: the per-vertex kernels of glossy self-transfer.
+
+A glossy vertex v (an object with a glossy material, :mod:`prt.geometry.material`)
+stores a transfer matrix from source lighting L (C coefficients, order N) to the SH
+coefficients of its *transferred incident radiance* L_T = M L (Sloan, Kautz & Snyder
+2002, section 5):
+
+* shadowed: M_ij = integral of V(w) y_i(w) y_j(w) dw over the whole sphere, with V the
+  scene's visibility above the vertex's tangent plane and V = 1 below it (the BRDF's
+  clamped cosine removes those directions at shading time, so an unoccluded vertex has
+  M = I and shading is exact for band-limited light);
+* interreflected: plus the light arriving from the diffuse surfaces the rays hit,
+  M_ij += integral over hits of y_i(w) (rho_c(h) / pi) T_j,c(h) dw per channel c, with T
+  the converged diffuse interreflected transfer at the hit point h (interpolated
+  barycentrically; glossy surfaces send only their diffuse part into the scene).
+
+Glossy vertices cast their ``samples`` rays uniformly over the hemisphere (pdf 1 / 2 pi:
+the integrands carry no cosine). From the same rays they also get their diffuse-style
+transfer vector T (cosine-weighted, for the bounces of light off their diffuse part),
+and their rows of the bounce operator (weight 2 cos / S per hit instead of 1 / S).
+
+The matrix is never summed ray by ray: M = G . Vis (:func:`prt.sh.gaunt.contract`), with
+Vis the visibility's SH projection to order 2N - 1 (exact: the product of two order-N
+functions is band-limited to 2N - 1). Vis and T use the precompute's control variate:
+with at most half the rays blocked, Vis = sqrt(4 pi) delta_0 - (2 pi / S) sum over
+blocked y(w) (an unoccluded vertex gets M = I exactly), otherwise Vis = lower(n) +
+(2 pi / S) sum over free y(w), lower(n) the closed-form lower hemisphere (a vertex that
+sees nothing above its horizon gets exactly the lower-hemisphere matrix).
+"""
+
+import math
+
+import numpy as np
+from numba import prange
+
+from prt._jit import jit, pjit
+from prt.geometry.twins import hit_side
+from prt.sh import gaunt, zonal
+from prt.sh.basis import eval_into
+
+
+def lower_hemisphere(order):
+    """Funk–Hecke eigenvalues (order,) of the indicator of n . w < 0."""
+    return zonal.disc(order, math.pi) - zonal.disc(order, 0.5 * math.pi)
+
+
+@jit
+def _project_kernel(free, ubase, J, R, normals, rows, lam, low, order, big, scale, T, vis):
+    """T (G_b, C) and vis (G_b, K) of the glossy vertices ``rows`` (local indices of
+    the chunk) from their S uniform rays (module docstring); ``scale`` = 2 pi / S,
+    ``lam`` the clamped-cosine and ``low`` (big,) the lower-hemisphere eigenvalues."""
+    S = ubase.shape[1]
+    C = order * order
+    K = big * big
+    y = np.empty(K)
+    for g in range(rows.shape[0]):
+        b = rows[g]
+        n_blocked = 0
+        for k in range(S):
+            if not free[b * S + k]:
+                n_blocked += 1
+        use_blocked = 2 * n_blocked <= S
+        sign = -scale if use_blocked else scale
+        for i in range(K):
+            vis[g, i] = 0.0
+        eval_into(normals[b, 0], normals[b, 1], normals[b, 2], big, y)
+        if use_blocked:
+            vis[g, 0] = math.sqrt(4.0 * math.pi)
+            for l in range(order):
+                for i in range(l * l, (l + 1) * (l + 1)):
+                    T[g, i] = lam[l] * y[i]
+        else:
+            for l in range(big):
+                for i in range(l * l, (l + 1) * (l + 1)):
+                    vis[g, i] = low[l] * y[i]
+            for i in range(C):
+                T[g, i] = 0.0
+        j = J[b]
+        for k in range(S):
+            if free[b * S + k] == use_blocked:
+                continue
+            lx, ly, lz = ubase[j, k, 0], ubase[j, k, 1], ubase[j, k, 2]
+            x = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
+            yy = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
+            z = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+            eval_into(x, yy, z, big, y)
+            for i in range(K):
+                vis[g, i] += sign * y[i]
+            wc = sign * lz  # lz = cos(theta) in the vertex frame
+            for i in range(C):
+                T[g, i] += wc * y[i]
+
+
+def project(smp, free, R, J, normals, rows):
+    """Transfer vectors (G_b, C) and visibility coefficients (G_b, (2N-1)^2) float64 of
+    the glossy vertices ``rows`` (int64 indices into the chunk) of a chunk whose rays
+    came from :meth:`prt.transfer.sampler.Sampler.rays`."""
+    order = smp.order
+    big = gaunt.product_order(order)
+    T = np.empty((rows.shape[0], order * order))
+    vis = np.empty((rows.shape[0], big * big))
+    _project_kernel(free, smp.ubase, J, R, normals, rows, smp.lam, lower_hemisphere(big),
+                    order, big, 2.0 * math.pi / smp.samples, T, vis)
+    return T, vis
+
+
+def ray_weights(glossy, J, smp):
+    """Per-ray weight (B S,) float64 of a gathered hit in the bounce operator: 1 / S for
+    a cosine-sampled vertex, 2 cos(theta) / S for a uniform (glossy) one (the cosine over
+    the pdf, pi cos / (pi S) * 2 ... = (2 pi / S) cos / pi)."""
+    S = smp.samples
+    w = np.full((glossy.shape[0], S), 1.0 / S)
+    g = np.flatnonzero(glossy)
+    if g.size:
+        w[g] = (2.0 / S) * smp.ubase[J[g], :, 2]
+    return w.reshape(-1)
+
+
+@jit
+def hit_weights(p, facing, u, v, twin, mult):
+    """The gathering face and barycentric weights (p, w0, w1, w2) of one hit, scaled to
+    sum to ``mult`` (p < 0: the hit gathers nothing, the back of a single-sided face).
+
+    float32 barycentrics can stray ~1e-7 outside the triangle: clamp and renormalise so
+    the weights stay a convex combination (energy bound); the back of a face gathers
+    from its twin (u, v swapped for the reversed winding)."""
+    bu = max(np.float64(u), 0.0)
+    bv = max(np.float64(v), 0.0)
+    b0 = max(1.0 - bu - bv, 0.0)
+    scale = mult / (b0 + bu + bv)
+    b0 *= scale
+    bu *= scale
+    bv *= scale
+    p, bu, bv = hit_side(p, facing, bu, bv, twin)
+    return p, b0, bu, bv
+
+
+@jit
+def _hits_kernel(prim, u, v, D, fnormal, twin, rows, S, ptr, face, bary, dirs):
+    """The gathering hits of the glossy vertices ``rows`` (CSR: ptr (G_b + 1,), face
+    (n,) int32, bary (n, 3) float32 summing to 1, dirs (n, 3) float32). Returns n."""
+    n = 0
+    ptr[0] = 0
+    for g in range(rows.shape[0]):
+        b = rows[g]
+        for k in range(S):
+            r = b * S + k
+            p = np.int64(prim[r])
+            if p < 0:
+                continue
+            facing = (D[r, 0] * fnormal[p, 0] + D[r, 1] * fnormal[p, 1]
+                      + D[r, 2] * fnormal[p, 2])
+            p, w0, w1, w2 = hit_weights(p, facing, u[r], v[r], twin, 1.0)
+            if p < 0:
+                continue
+            face[n] = p
+            bary[n, 0] = w0
+            bary[n, 1] = w1
+            bary[n, 2] = w2
+            dirs[n, 0] = D[r, 0]
+            dirs[n, 1] = D[r, 1]
+            dirs[n, 2] = D[r, 2]
+            n += 1
+        ptr[g + 1] = n
+    return n
+
+
+def hits(result, D, geometry, rows, S):
+    """The gathering hits of a chunk's glossy vertices: dict of ``hptr``, ``hface``,
+    ``hbary``, ``hdir`` (see :func:`_hits_kernel`)."""
+    m = int(np.count_nonzero(result.prim.reshape(-1, S)[rows] >= 0)) if rows.size else 0
+    ptr = np.empty(rows.shape[0] + 1, dtype=np.int64)
+    face = np.empty(m, np.int32)
+    bary = np.empty((m, 3), np.float32)
+    dirs = np.empty((m, 3), np.float32)
+    n = _hits_kernel(result.prim, result.u, result.v, D, geometry.fnormal,
+                     geometry.face_twin, rows, S, ptr, face, bary, dirs)
+    return {"hptr": ptr, "hface": face[:n].copy(), "hbary": bary[:n].copy(),
+            "hdir": dirs[:n].copy()}
+
+
+@pjit
+def _gather_kernel(ptr, face, bary, dirs, faces, total, albedo, order, scale, M):
+    """M[g, i, j, c] += scale * sum over hits of y_i(w) sum_q bary_q rho_c(u_q) / pi
+    * total[u_q, j, c] (u_q the hit face's vertices), for every glossy row g."""
+    C = order * order
+    inv_pi = 1.0 / math.pi
+    for g in prange(ptr.shape[0] - 1):
+        y = np.empty(C)
+        t = np.empty((C, 3))
+        for h in range(ptr[g], ptr[g + 1]):
+            eval_into(np.float64(dirs[h, 0]), np.float64(dirs[h, 1]),
+                      np.float64(dirs[h, 2]), order, y)
+            for j in range(C):
+                for c in range(3):
+                    t[j, c] = 0.0
+            for q in range(3):
+                vq = faces[face[h], q]
+                wq = np.float64(bary[h, q]) * inv_pi
+                for c in range(3):
+                    wc = wq * albedo[vq, c]
+                    for j in range(C):
+                        t[j, c] += wc * total[vq, j, c]
+            for i in range(C):
+                yi = scale * y[i]
+                for j in range(C):
+                    for c in range(3):
+                        M[g, i, j, c] += yi * t[j, c]
+
+
+def interreflect(M, hit_lists, faces, total, albedo, order, samples):
+    """Add the interreflected light to shadowed matrices: (G, C, C) float64 ``M`` ->
+    (G, C, C, 3) float64 per channel. ``hit_lists``: the per-chunk :func:`hits` dicts
+    in glossy-row order; ``total`` (V, C, 3) the converged diffuse transfer, ``albedo``
+    (V, 3) the diffuse albedo."""
+    out = np.repeat(M[..., None], 3, axis=3)
+    ptr = [np.zeros(1, np.int64)]
+    at = 0
+    for h in hit_lists:
+        ptr.append(h["hptr"][1:] + at)
+        at += h["hface"].shape[0]
+    cat = {k: np.concatenate([h[k] for h in hit_lists]) if hit_lists else
+           np.empty((0, 3) if k != "hface" else 0, np.float32 if k != "hface" else np.int32)
+           for k in ("hface", "hbary", "hdir")}
+    _gather_kernel(np.concatenate(ptr), cat["hface"], cat["hbary"], cat["hdir"],
+                   np.ascontiguousarray(faces), np.ascontiguousarray(total, np.float64),
+                   np.ascontiguousarray(albedo, np.float64), order,
+                   2.0 * math.pi / samples, out)
+    return out

@@ -1,0 +1,110 @@
+"""Glossy scenes through the CLI: precompute, render (with --vertex-radiance), relight,
+and the one-line errors of a glossy scene given a diffuse transfer file."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from prt.cli import main
+from prt.io import exr, transferfile
+from prt.io import scene as scenemod
+from prt.render.renderer import Renderer
+
+SCENE = """
+[camera]
+origin = [0.0, 0.6, 3.0]
+target = [0.0, 0.3, 0.0]
+vfov = 40.0
+width = 32
+height = 24
+
+[lighting]
+envmap = "sky.exr"
+layout = "latlong"
+
+[transfer]
+order = 3
+mode = "shadowed"
+samples = 32
+
+[[object]]
+name = "ball"
+mesh = "ball.ply"
+translate = [0.0, 1.0, 0.0]
+{material}
+
+[ground]
+size = [4.0, 4.0]
+resolution = 4
+albedo = [0.5, 0.5, 0.5]
+"""
+GLOSSY = ('material = { type = "glossy", diffuse = [0.2, 0.2, 0.2], specular = [0.6, 0.6, '
+          '0.6], exponent = 4 }')
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    d = tmp_path_factory.mktemp("glossy")
+    trimesh.creation.icosphere(subdivisions=2).export(d / "ball.ply")
+    sky = np.full((16, 32, 3), 0.2, np.float32)
+    sky[:6] = (2.0, 1.5, 1.0)
+    exr.write(d / "sky.exr", sky, {"envmap": "latlong"})
+    (d / "glossy.toml").write_text(SCENE.format(material=GLOSSY))
+    (d / "diffuse.toml").write_text(SCENE.format(material="albedo = [0.8, 0.8, 0.8]"))
+    for name in ("glossy", "diffuse"):
+        assert main(["precompute", str(d / f"{name}.toml"), "-o", str(d / f"{name}.npz"),
+                     "-q"]) == 0
+    return d
+
+
+@pytest.mark.parametrize("name", ["glossy", "diffuse"])
+def test_render_writes_the_vertex_radiance_toward_the_camera(folder, name):
+    d = folder
+    assert main(["render", str(d / f"{name}.toml"), "-t", str(d / f"{name}.npz"), "-o",
+                 str(d / f"{name}.exr"), "--vertex-radiance", str(d / f"{name}.npy"),
+                 "-q"]) == 0
+    got = np.load(d / f"{name}.npy")
+    data = transferfile.load(d / f"{name}.npz")
+    assert got.shape == (data.positions.shape[0], 3) and got.dtype == np.float32
+    sc = scenemod.load(d / f"{name}.toml")
+    from prt.lighting import envmap
+
+    light = envmap.project(envmap.load(d / "sky.exr"), 3)
+    want = Renderer.from_transfer(data, sc.camera).vertex_radiance(light)
+    np.testing.assert_array_equal(got, want)
+    assert data.kind == ("glossy" if name == "glossy" else "scalar")
+    img = exr.read(d / f"{name}.exr").pixels
+    assert img.shape == (24, 32, 3) and np.all(np.isfinite(img)) and img.max() > 0
+
+
+def test_glossy_and_diffuse_renders_differ_where_the_ball_is(folder):
+    d = folder
+    g = np.load(d / "glossy.npy")
+    f = np.load(d / "diffuse.npy")
+    data = transferfile.load(d / "glossy.npz")
+    ball = data.object_id == 0
+    assert not np.allclose(g[ball], f[ball], rtol=0.05)
+    np.testing.assert_allclose(g[~ball], f[~ball], rtol=0.2)  # the ground: same albedo
+
+
+def test_relight_renders_a_glossy_scene(folder, tmp_path):
+    assert main(["relight", str(folder / "glossy.toml"), "-t", str(folder / "glossy.npz"),
+                 "--frames", "2", "-o", str(tmp_path / "r"), "-q"]) == 0
+    assert len(list((tmp_path / "r").glob("*.png"))) == 2
+
+
+def test_a_glossy_scene_refuses_a_diffuse_transfer(folder, capsys):
+    d = folder
+    assert main(["render", str(d / "glossy.toml"), "-t", str(d / "diffuse.npz"), "-o",
+                 str(d / "x.png")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("prt: error: ") and "has glossy materials" in err[-1]
+    assert "kind scalar" in err[-1] and not (d / "x.png").exists()
+
+
+def test_vertex_radiance_needs_a_npy_name(folder, capsys):
+    d = folder
+    assert main(["render", str(d / "glossy.toml"), "-t", str(d / "glossy.npz"), "-o",
+                 str(d / "y.png"), "--vertex-radiance", str(d / "v.txt")]) == 1
+    assert "give a .npy file name" in capsys.readouterr().err
+    assert not (d / "y.png").exists()

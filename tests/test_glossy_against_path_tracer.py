@@ -1,0 +1,115 @@
+"""Glossy PRT end to end against the independent path tracer (support.reference_tracer).
+
+A glossy sphere rests on a diffuse, coloured ground under a degree-2 polynomial sky.
+prt precomputes the sphere's transfer matrices (shadowed: the ground and the sphere
+itself block; interreflected: the ground's bounced light arrives too) and shades each
+probe vertex toward an eye point; the tracer estimates the same band-limited quantity
+(the integral of the incident radiance times the projected BRDF lobe,
+``ReferenceTracer.glossy_radiance``) with its own rays, sampling and SH formula. The
+tolerance comes from the Monte Carlo variance: the tracer's own standard error, and
+prt's error bounded by that of plain Monte Carlo with its ray count (its stratified
+sets do better).
+"""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+from support.reference_tracer import ReferenceTracer
+
+from prt.geometry import mesh as meshmod
+from prt.geometry import normals
+from prt.settings import TransferSettings
+from prt.shading.shade import shade
+from prt.transfer.compute import compute
+
+RHO_GROUND = np.array([0.3, 0.8, 0.6])
+DIFFUSE = np.array([0.25, 0.15, 0.1])
+SPECULAR = np.array([0.5, 0.55, 0.6])
+EXPONENT = 8.0
+EYE = np.array([0.3, 1.6, 2.4])
+ORDER = 4
+PRT_SAMPLES = 4096
+REF_SAMPLES = 24000
+
+
+def sky(d):
+    """A bright-zenith, coloured, strictly positive degree-2 environment (N, 3)."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    base = 1.0 + 0.7 * y + 0.25 * x * z - 0.2 * (x * x - z * z)
+    return np.stack([base, base * 0.9 + 0.1 * x, 1.1 * base - 0.1 * z], axis=1)
+
+
+def sky_coefficients(order):
+    from support import gauss_sphere
+
+    from prt.sh.basis import evaluate
+
+    d, w = gauss_sphere(64, 128)
+    return evaluate(d, order).T @ (sky(d) * w[:, None])
+
+
+@pytest.fixture(scope="module")
+def scene():
+    s = trimesh.creation.icosphere(2, radius=0.5)
+    sv = s.vertices + [0.0, 0.5, 0.0]
+    gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [4.0, 4.0], 16)
+    P = np.vstack([sv, gv])
+    F = np.vstack([s.faces, gf + len(sv)])
+    N = np.vstack([normals.vertex_normals(sv, s.faces), normals.vertex_normals(gv, gf)])
+    A = np.vstack([np.broadcast_to(DIFFUSE, sv.shape), np.broadcast_to(RHO_GROUND, gv.shape)])
+    glossy = np.arange(len(P)) < len(sv)
+    mesh = SimpleNamespace(positions=P, normals=N, faces=F.astype(np.int64),
+                           albedo=A.astype(np.float32), double_sided=np.zeros(len(F), bool),
+                           glossy=glossy, specular=np.where(glossy[:, None], SPECULAR, 0.0),
+                           exponent=np.where(glossy, EXPONENT, 0.0))
+    # probes that face the eye, from low on the sphere (in the ground's shadow and
+    # bounced light, seen at grazing angles) to the top
+    sn = N[:len(sv)]
+    facing = np.sum(sn * (EYE - sv), axis=1) / np.linalg.norm(EYE - sv, axis=1)
+    ok = facing > 0.1
+    probe = np.array([int(np.argmin(np.abs(sv[:, 1] - h) + 10.0 * ~ok
+                                    + 0.05 * np.abs(sv[:, 0] - x)))
+                      for h, x in ((0.15, 0.0), (0.25, 0.3), (0.35, -0.3), (0.5, 0.0),
+                                   (0.7, 0.3), (0.85, -0.2), (1.0, 0.0))])
+    assert len(set(probe.tolist())) == len(probe)
+    tracer = ReferenceTracer(P, F, A[F[:, 0]])
+    return mesh, tracer, probe
+
+
+@pytest.mark.parametrize(("mode", "bounces"), [("shadowed", None), ("interreflected", 1)])
+def test_glossy_sphere_on_ground_matches_the_reference(scene, mode, bounces):
+    mesh, tracer, probe = scene
+    st = TransferSettings(order=ORDER, mode=mode, samples=PRT_SAMPLES, seed=3,
+                          **({} if bounces is None else {"bounces": bounces}))
+    res = compute(mesh, st)
+    assert res.kind == ("glossy" if mode == "shadowed" else "glossy_channel")
+    V = mesh.positions.shape[0]
+    view = EYE - mesh.positions
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    got = shade(res.coeffs, sky_coefficients(ORDER), mesh.albedo, view=view)[probe]
+    # prt's bounce count b = bounces of light among the diffuse surfaces before the glossy
+    # gather; the tracer counts the diffuse reflections on the way: b + 1
+    want, se = tracer.glossy_radiance(
+        mesh.positions[probe], mesh.normals[probe], view[probe], DIFFUSE, SPECULAR,
+        EXPONENT, sky, ORDER, REF_SAMPLES, bounces=None if bounces is None else bounces + 1,
+        seed=11)
+    sigma = se * math.sqrt(1.0 + REF_SAMPLES / PRT_SAMPLES)
+    z = (got - want) / sigma
+    assert np.all(np.abs(z) < 4.5), (got, want, z)
+    # and no bias: the mean z over all probes and channels is near 0
+    assert abs(z.mean()) < 4.5 / math.sqrt(z.size) * 2
+    assert V == len(mesh.albedo)
+
+
+def test_the_ground_of_a_glossy_scene_has_its_diffuse_transfer(scene):
+    """Diffuse vertices keep bit for bit the transfer a diffuse scene gives them."""
+    mesh, _, _ = scene
+    st = TransferSettings(order=3, mode="shadowed", samples=64, seed=1)
+    glossy = compute(mesh, st).coeffs
+    diffuse = compute(SimpleNamespace(**{**vars(mesh), "glossy": None}), st).coeffs
+    ground = ~mesh.glossy
+    np.testing.assert_array_equal(glossy.vector[ground], diffuse[ground])
+    assert not np.array_equal(glossy.vector[~ground], diffuse[~ground])
