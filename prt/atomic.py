@@ -1,10 +1,15 @@
 """Atomic file output: write to a temporary file beside the target, then rename.
 
 A crash or Ctrl-C mid-write never leaves a truncated output behind; readers see either
-the old file or the complete new one.
+the old file or the complete new one. The new file is flushed to disk (fsync) before the
+rename and the rename itself after it, so "written" means durably in place: a caller may
+delete what the output replaces (a precompute's checkpoint) once the write returns. A
+process killed mid-write leaves its temporary file (``.NAME.<random>.tmp.SUFFIX``);
+:func:`remove_temporaries` removes those of one output.
 """
 
 import contextlib
+import glob
 import os
 import tempfile
 from pathlib import Path
@@ -23,16 +28,17 @@ def atomic_path(path):
 
     Use it for libraries that insist on writing to a file name themselves (OpenEXR,
     Pillow, numpy's ``savez``). On an exception the temporary file is removed and
-    ``path`` is untouched. Parent folders are created. An existing folder named
-    ``path`` is a :class:`PrtError`; operating-system failures of the temporary file
-    (no permission, a missing or read-only folder) and of the rename are ``OSError``
-    naming ``path`` (the CLI reports them as one line).
+    ``path`` is untouched. Parent folders are created (:func:`make_folder`). An existing
+    folder named ``path`` is a :class:`PrtError`; operating-system failures of the
+    temporary file (no permission, a read-only folder, a full disk while writing or
+    flushing it) and of the rename are ``OSError`` naming ``path`` (the CLI reports them
+    as one line).
     """
     path = Path(path)
     if path.is_dir():
         raise PrtError(f"cannot write {str(path)!r}: it is a folder; give a file name")
+    make_folder(path.parent, path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
                                    dir=path.parent)
     except OSError as exc:
@@ -45,13 +51,78 @@ def atomic_path(path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         try:
+            _fsync(tmp)
             os.replace(tmp, path)
+            _fsync(path.parent)
         except OSError as exc:
             raise _about(path, exc) from None
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno and exc.filename != str(path):
+            # a full disk while the library wrote the temporary file: name the output
+            raise _about(path, exc) from None
         raise
+
+
+def make_folder(folder, output=None):
+    """Create ``folder`` and its parents; a PrtError naming the part that is in the way
+    (a file where a folder should be) or the OS reason, for ``output`` (default: the
+    folder itself)."""
+    folder = Path(folder)
+    output = folder if output is None else Path(output)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        blocker = next((p for p in (folder, *folder.parents) if p.exists() and not p.is_dir()),
+                       None)
+        why = (f"{str(blocker)!r} is a file, not a folder" if blocker is not None
+               else exc.strerror or str(exc))
+        raise PrtError(f"cannot write {str(output)!r}: the folder {str(folder)!r} is missing "
+                       f"and cannot be created ({why})") from None
+
+
+@contextlib.contextmanager
+def new_folders(*paths):
+    """On an exception in the block, remove the folders among ``paths`` and their
+    parents that did not exist before it and are empty now (a failed command leaves no
+    empty folders behind)."""
+    created = []
+    for path in map(Path, paths):
+        p = path
+        while not p.exists() and p != p.parent:
+            created.append(p)
+            p = p.parent
+    try:
+        yield
+    except BaseException:
+        for d in sorted(set(created), key=lambda p: len(p.parts), reverse=True):
+            with contextlib.suppress(OSError):
+                d.rmdir()  # only an empty folder goes
+        raise
+
+
+def _fsync(path):
+    """Flush a file's (or a folder's entries') data to the disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def temporaries(path):
+    """The temporary files :func:`atomic_path` left beside ``path`` (killed writers)."""
+    path = Path(path)
+    return sorted(path.parent.glob(f".{glob.escape(path.name)}.*.tmp{glob.escape(path.suffix)}"))
+
+
+def remove_temporaries(path):
+    """Remove what :func:`temporaries` finds: only safe while no one writes ``path``
+    (hold its :mod:`prt.lock`)."""
+    for f in temporaries(path):
+        with contextlib.suppress(FileNotFoundError):
+            f.unlink()
 
 
 def write_bytes(path, data: bytes) -> None:
@@ -59,8 +130,6 @@ def write_bytes(path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
 
 
 def write_text(path, text: str) -> None:

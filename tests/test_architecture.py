@@ -15,7 +15,8 @@ PRT = ROOT / "prt"
 #: Import layers, lowest first: a module may import from its own layer or a lower one.
 #: Inside a layer any import is allowed (but no cycles).
 LAYERS = [
-    ("core", ("prt", "prt.errors", "prt._jit", "prt.atomic", "prt.constants", "prt.settings")),
+    ("core", ("prt", "prt.errors", "prt._jit", "prt.atomic", "prt.constants", "prt.settings",
+              "prt.lock", "prt.memory")),
     ("geometry", ("prt.geometry",)),
     ("sh", ("prt.sh",)),
     ("kinds", ("prt.kinds",)),

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from prt.cli.options import add_command
+from prt import atomic
+from prt.cli.options import add_command, check_output
 from prt.errors import PrtError
 from prt.settings import MAX_FPS, MAX_SPP, MODES, nonneg_int, positive_float, positive_int
 
@@ -203,10 +204,6 @@ def _check_args(args):
 def run(args):
     from prt.cli.view import parse_size
     from prt.io import scene as scenemod
-    from prt.lighting import envmap
-    from prt.render import image, relight
-    from prt.render.background import Background
-    from prt.render.renderer import Renderer
 
     t_start = time.perf_counter()
     exposure = _check_args(args)
@@ -215,10 +212,18 @@ def run(args):
         raise PrtError(f"{sc.path}: the demo needs a [camera] and a [lighting] table")
     camera = sc.camera if args.size is None else sc.camera.resized(*parse_size(args.size))
     base = sc.transfer.override(samples=args.samples, bounces=args.bounces)
+    root = check_output(args.output, None)
+    with atomic.new_folders(root):  # a failed demo leaves no empty folders behind
+        return _demo(args, sc, camera, base, root, exposure, t_start)
+
+
+def _demo(args, sc, camera, base, root, exposure, t_start):
+    from prt.lighting import envmap
+    from prt.render import image, relight
+    from prt.render.background import Background
+    from prt.render.renderer import Renderer
+
     st, samples = base, base.samples
-    root = Path(args.output)
-    if root.exists() and not root.is_dir():
-        raise PrtError(f"-o {str(root)!r} exists and is not a folder")
     out_dir, cache_dir = root / "demo", root / "cache"
 
     # 1-2. Transfer, cached by scene hash. The mesh is built only if something is missing.

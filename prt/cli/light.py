@@ -7,11 +7,10 @@ lat-long EXR of the reconstruction and a side-by-side preview PNG (original | SH
 
 import logging
 import math
-from pathlib import Path
 
 import numpy as np
 
-from prt.cli.options import add_command
+from prt.cli.options import add_command, check_output
 from prt.errors import PrtError
 from prt.io import lightfile
 from prt.lighting import envmap, projection
@@ -70,6 +69,7 @@ def register(subparsers):
 
 
 def run(args):
+    check_output(args.output, (".json",))
     order = check_order(args.order)
     kind, param = windows.parse(args.window)
     q = None
@@ -82,9 +82,8 @@ def run(args):
     # checked before anything is written: a bad second output must not leave the first
     for flag, path, suffix in (("--preview", args.preview, ".png"),
                                ("--reconstruction", args.reconstruction, ".exr")):
-        if path is not None and Path(path).suffix.lower() != suffix:
-            raise PrtError(f"{flag} {path!r}: the file name must end in {suffix} (it is "
-                           f"written as {suffix[1:].upper()})")
+        if path is not None:
+            check_output(path, (suffix,), flag)
     env = envmap.load(args.map, layout=args.layout, clamp=args.clamp, part=args.part)
     light = lighting.from_envmap(env, order, rotation=q, window=(kind, param))
     coeffs = light.coeffs

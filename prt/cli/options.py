@@ -2,6 +2,9 @@
 flags, the subcommand factory, and the map from a library parameter to its flag."""
 
 import argparse
+from pathlib import Path
+
+from prt.errors import PrtError
 
 
 class Formatter(argparse.RawDescriptionHelpFormatter):
@@ -61,3 +64,32 @@ def flag_of(parser, param):
             longs = [o for o in action.option_strings if o.startswith("--")]
             return (longs or action.option_strings)[0]
     return None
+
+
+def check_output(path, suffixes=None, flag="-o"):
+    """Validate an output path before any work, the same way in every command.
+
+    ``suffixes``: the accepted file suffixes (lower case, e.g. ``(".png", ".exr")``), or
+    None for an output folder. A file output must end in one of them and must not be an
+    existing folder; a folder output must not be an existing file. Missing parent
+    folders are fine (they are created); a file in the way of one is an error naming it.
+    Returns the Path.
+    """
+    out = Path(path)
+    if suffixes is None:
+        if out.exists() and not out.is_dir():
+            raise PrtError(f"{flag} {str(out)!r} exists and is not a folder")
+        folder = out
+    else:
+        if out.suffix.lower() not in suffixes:
+            raise PrtError(f"{flag} {str(out)!r}: the file name must end in "
+                           f"{' or '.join(suffixes)}")
+        if out.is_dir():
+            raise PrtError(f"{flag} {str(out)!r} is a folder; give a file name ending in "
+                           f"{' or '.join(suffixes)}")
+        folder = out.parent
+    blocker = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise PrtError(f"{flag} {str(out)!r}: the folder {str(folder)!r} is missing and "
+                       f"cannot be created ({str(blocker)!r} is a file, not a folder)")
+    return out

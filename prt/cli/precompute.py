@@ -4,19 +4,24 @@ Loads the scene (:mod:`prt.io.scene`), builds the welded world mesh, computes th
 (:func:`prt.transfer.compute.compute`) with a progress bar (ETA, rays/s) and writes the versioned
 ``.npz`` (:mod:`prt.io.transferfile`). Chunks are checkpointed in ``OUT.partial/``; after a
 Ctrl-C or a kill, ``--resume`` continues without recomputing finished chunks and writes
-the same bytes an uninterrupted run would.
+the same bytes an uninterrupted run would. The output is locked (``OUT.lock``,
+:mod:`prt.lock`) for the whole job, so two runs never share a checkpoint; the chunks are
+removed only once the output is durably written; the memory the job needs is checked
+against the machine's before anything is allocated (:mod:`prt.transfer.footprint`).
 """
 
 import logging
 from pathlib import Path
 
-from prt.cli.options import add_command
-from prt.errors import PrtError
+from prt import atomic, lock
+from prt.cli.options import add_command, check_output
 from prt.io import scene as scenemod
 from prt.io import transferfile
 from prt.settings import MODES
+from prt.transfer import footprint
 from prt.transfer.compute import compute
 from prt.transfer.executor import ThreadExecutor
+from prt.transfer.store import discard_if_empty
 
 log = logging.getLogger("prt")
 
@@ -61,37 +66,51 @@ def checkpoint_folder(output):
 
 
 def run(args):
-    from tqdm import tqdm
-
+    out = check_output(args.output, (".npz",))
     sc = scenemod.load(args.scene)
     # the flags override the scene's [transfer] table (a flag's ParamError names the flag)
     st = sc.transfer.override(order=args.order, mode=args.mode, samples=args.samples,
                               bounces=args.bounces, tolerance=args.tolerance, seed=args.seed)
     executor = ThreadExecutor(args.threads)
-    out = Path(args.output)
-    if out.is_dir():
-        raise PrtError(f"output {str(out)!r} is a folder; give a file name such as out.npz")
+    ckpt = checkpoint_folder(out)
+    with atomic.new_folders(out.parent), lock.locked(out, "prt precompute"):
+        atomic.remove_temporaries(out)  # of a final write a kill interrupted
+        try:
+            return _precompute(args, sc, st, executor, out, ckpt)
+        except KeyboardInterrupt:
+            if discard_if_empty(ckpt):
+                log.warning("finished chunks are kept in %s; run again with --resume to "
+                            "continue", ckpt)
+            raise
+        except BaseException:
+            if discard_if_empty(ckpt):
+                log.warning("finished chunks are kept in %s; --resume reuses them", ckpt)
+            raise
+
+
+def _precompute(args, sc, st, executor, out, ckpt):
+    from tqdm import tqdm
 
     mesh = sc.build()
     V = mesh.positions.shape[0]
+    footprint.check_precompute(V, mesh.faces.shape[0], st, executor.threads)
     log.info("%s: %d vertices, %d faces; %s", sc.path, V, mesh.faces.shape[0], st.describe())
     total = 0 if st.mode == "unshadowed" else V * st.samples
     quiet = getattr(args, "quiet", False)
     bar = tqdm(total=total, unit=" rays", unit_scale=True, dynamic_ncols=True,
                disable=quiet or total == 0, desc="precompute", smoothing=0.1)
-    ckpt = checkpoint_folder(out)
+
+    def write(res):  # before the checkpoint goes: a failed write keeps every chunk
+        bar.close()
+        coeffs = res.coeffs.astype("float16") if args.float16 else res.coeffs
+        transferfile.save(out, transferfile.TransferData.from_result(mesh, res, sc.hash,
+                                                                     coeffs=coeffs))
+
     try:
         res = compute(mesh, st, executor=executor, checkpoint=ckpt, resume=args.resume,
-                      progress=bar.update)
-    except KeyboardInterrupt:
+                      progress=bar.update, finish=write)
+    finally:
         bar.close()
-        log.warning("finished chunks are kept in %s; run again with --resume to continue",
-                    ckpt)
-        raise
-    bar.close()
-    coeffs = res.coeffs.astype("float16") if args.float16 else res.coeffs
-    data = transferfile.TransferData.from_result(mesh, res, sc.hash, coeffs=coeffs)
-    transferfile.save(out, data)
     rate = res.rays / res.seconds if res.seconds > 0 else 0.0
     if not quiet:
         print(f"prt precompute: {V} vertices, {res.rays} rays, {res.seconds:.2f} s, "

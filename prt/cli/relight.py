@@ -8,8 +8,9 @@ Per-frame shading and image times and the frames per second are reported.
 
 import numpy as np
 
+from prt import atomic
 from prt.cli import view
-from prt.cli.options import add_command
+from prt.cli.options import add_command, check_output
 from prt.settings import MAX_FPS, MAX_FRAMES, positive_float, positive_int
 
 #: ``prt relight --help``: the help line, the description and the examples.
@@ -54,6 +55,7 @@ def run(args):
     from prt.lighting import envmap
     from prt.render import relight
 
+    check_output(args.output, None)
     positive_int(args.frames, "frames", MAX_FRAMES)
     positive_float(args.fps, "fps", MAX_FPS)
     if args.keys is not None:
@@ -69,9 +71,10 @@ def run(args):
     bg = view.background_of(args, maps)
     lights = view.project_lights(args, maps, data.order)
     weights = relight.crossfade_weights(len(maps), args.frames)
-    anim = relight.animate(renderer, lights, orientations, weights, args.output,
-                           background=bg, exposure=args.exposure, tonemap=args.tonemap,
-                           gif=not args.no_gif, fps=args.fps, base_rotation=base)
+    with atomic.new_folders(args.output):  # a failed animation leaves no empty folder
+        anim = relight.animate(renderer, lights, orientations, weights, args.output,
+                               background=bg, exposure=args.exposure, tonemap=args.tonemap,
+                               gif=not args.no_gif, fps=args.fps, base_rotation=base)
     n = len(anim.frames)
     shade = float(np.mean(anim.shade_ms))
     img = float(np.mean(anim.image_ms))

@@ -6,11 +6,9 @@ float32). The helpers here are shared with ``prt relight``.
 """
 
 import logging
-from pathlib import Path
 
 from prt.cli import view
-from prt.cli.options import add_command
-from prt.errors import PrtError
+from prt.cli.options import add_command, check_output
 
 log = logging.getLogger("prt")
 
@@ -49,24 +47,25 @@ def run(args):
     import time
 
     from prt.lighting import envmap
-    from prt.render import image
+    from prt.render import image, tiles
 
-    out = Path(args.output)
-    if out.suffix.lower() not in (".png", ".exr"):
-        raise PrtError(f"-o {str(out)!r}: output must end in .png or .exr")
-    if out.is_dir():
-        raise PrtError(f"-o {str(out)!r} is a folder; give an image file name")
+    out = check_output(args.output, (".png", ".exr"))
     t0 = time.perf_counter()
-    sc, camera, data, renderer = view.load_view(args)
+    sc, camera, data = view.load_view(args, renderer=False)
+    transparent = str(args.background).strip().lower() == "transparent"
+    tiles.check(f"rendering {camera.width}x{camera.height} at {args.spp} spp",
+                tiles.render_bytes(camera.width, camera.height, args.spp,
+                                   data.positions.shape[0], data.order ** 2, data.kind,
+                                   out.suffix.lower(), transparent))
     q = view.lighting_rotation(args, sc)
     paths, layout = view.envmap_paths(args, sc)
     env = envmap.load(paths[0], layout=layout)
     bg = view.background_of(args, [env])
     light = view.project_lights(args, [env], data.order)[0]
     t1 = time.perf_counter()
-    img = renderer.frame(light, rotation=q, background=bg)
+    img, alpha, renderer = tiles.render(data, camera, light, spp=args.spp, rotation=q,
+                                        background=bg, alpha=bg.kind == "transparent")
     t2 = time.perf_counter()
-    alpha = renderer.vbuffer.alpha if bg.kind == "transparent" else None
     image.save(out, img, exposure=args.exposure, tonemap=args.tonemap, dither=args.dither,
                alpha=alpha)
     tm = renderer.timings
@@ -74,6 +73,6 @@ def run(args):
              "(shade %.2f, background %.2f, interpolate %.2f)", 1e3 * (t1 - t0),
              1e3 * (t2 - t1), tm["shade"], tm["background"], tm["interpolate"])
     if not args.quiet:
-        print(f"prt render: {camera.width}x{camera.height}, {renderer.vbuffer.spp} spp, "
+        print(f"prt render: {camera.width}x{camera.height}, {args.spp} spp, "
               f"{data.mode} order {data.order} -> {out}")
     return 0

@@ -50,10 +50,12 @@ def parse_size(text):
     return int(m[1]), int(m[2])
 
 
-def load_view(args):
-    """Scene, camera (resized by --size), transfer data, and the renderer, from the flags."""
+def load_view(args, renderer=True):
+    """Scene, camera (resized by --size), transfer data, and (unless ``renderer`` is
+    False) the renderer, from the flags."""
     from prt.io import scene as scenemod
     from prt.io import transferfile
+    from prt.render import tiles
     from prt.render.renderer import Renderer
 
     sc = scenemod.load(args.scene)
@@ -72,8 +74,12 @@ def load_view(args):
     log.info("%s: %d vertices, %d faces, %s transfer, order %d, %s", args.transfer,
              data.positions.shape[0], data.faces.shape[0], data.mode, data.order,
              data.coeffs.dtype)
-    renderer = Renderer.from_transfer(data, camera, spp=args.spp)
-    return sc, camera, data, renderer
+    if not renderer:
+        return sc, camera, data
+    tiles.check(f"a {camera.width}x{camera.height} visibility buffer at {args.spp} spp",
+                tiles.relight_bytes(camera.width, camera.height, args.spp,
+                                    data.positions.shape[0], data.order ** 2, data.kind))
+    return sc, camera, data, Renderer.from_transfer(data, camera, spp=args.spp)
 
 
 def envmap_paths(args, sc):

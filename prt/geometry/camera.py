@@ -23,6 +23,9 @@ class Camera:
     origin, target, up : (3,) float64, world units (right-handed, +Y up)
     vfov : float, vertical field of view in degrees, 0 < vfov < 180
     width, height : int, image size in pixels (W, H)
+    row0, frame_height : int, for a band of rows of a taller frame (:meth:`band`): the
+        band is rows row0 .. row0 + height - 1 of a frame ``frame_height`` rows tall
+        (frame_height 0: the camera is the whole frame)
     """
 
     origin: tuple
@@ -31,6 +34,8 @@ class Camera:
     vfov: float = 40.0
     width: int = 256
     height: int = 256
+    row0: int = 0
+    frame_height: int = 0
 
     def __post_init__(self):
         for name in ("origin", "target", "up"):
@@ -47,6 +52,10 @@ class Camera:
                            f"{self.width}x{self.height}")
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
+        if self.frame_height and not (0 <= self.row0 and self.row0 + self.height
+                                      <= self.frame_height <= MAX_IMAGE_SIDE):
+            raise PrtError(f"camera band rows {self.row0}..{self.row0 + self.height - 1} "
+                           f"are not inside a frame of {self.frame_height} rows")
         f = np.subtract(self.target, self.origin)
         if np.linalg.norm(f) == 0.0:
             raise PrtError("camera target equals origin: no viewing direction")
@@ -56,6 +65,16 @@ class Camera:
     def resized(self, width: int, height: int) -> "Camera":
         """The same camera with another image size (the vertical field of view is kept)."""
         return Camera(self.origin, self.target, self.up, self.vfov, width, height)
+
+    def band(self, lo: int, hi: int) -> "Camera":
+        """Rows lo .. hi-1 of this camera's frame, as a camera whose :meth:`rays` are
+        exactly those rows' rays (the jittered sample positions included), for rendering
+        a large frame in bands."""
+        full = self.frame_height or self.height
+        if not (0 <= lo < hi <= self.height):
+            raise PrtError(f"camera band {lo}..{hi} is outside the {self.height} rows")
+        return Camera(self.origin, self.target, self.up, self.vfov, self.width, hi - lo,
+                      self.row0 + lo, full)
 
     def basis(self):
         """Return (f, r, u): forward, right and true-up unit vectors, each (3,) float64."""
@@ -86,6 +105,7 @@ class Camera:
         """
         spp = positive_int(spp, "spp")
         W, H = self.width, self.height
+        Hf = self.frame_height or H  # the whole frame's height (a band is part of it)
         k = int(round(np.sqrt(spp)))
         if k * k == spp:
             off = (np.arange(k) + 0.5) / k
@@ -93,12 +113,16 @@ class Camera:
             sub = np.stack([oy.ravel(), ox.ravel()], axis=-1)  # (spp, 2) in [0, 1)
             sub = np.broadcast_to(sub, (H, W, spp, 2))
         else:
-            sub = np.random.default_rng(seed).random((H, W, spp, 2))
-        i = np.arange(H)[:, None, None] + sub[..., 0]
+            # the frame's stream, from this band's first row on: each double is one
+            # 64-bit step of PCG64, so a band draws exactly the frame's numbers
+            bits = np.random.PCG64(seed)
+            bits.advance(self.row0 * W * spp * 2)
+            sub = np.random.Generator(bits).random((H, W, spp, 2))
+        i = self.row0 + np.arange(H)[:, None, None] + sub[..., 0]
         j = np.arange(W)[None, :, None] + sub[..., 1]
         s = np.tan(np.radians(self.vfov) / 2.0)
-        x = (2.0 * j / W - 1.0) * s * W / H
-        y = (1.0 - 2.0 * i / H) * s
+        x = (2.0 * j / W - 1.0) * s * W / Hf
+        y = (1.0 - 2.0 * i / Hf) * s
         f, r, u = self.basis()
         d = f + x[..., None] * r + y[..., None] * u
         d = d.reshape(-1, 3)

@@ -33,6 +33,16 @@ class TransferKind:
         """The plain shape for V vertices and C coefficients."""
         raise NotImplementedError
 
+    def bytes_per_vertex(self, n_coeffs, itemsize=4) -> int:
+        """Bytes of one vertex's plain transfer at C = ``n_coeffs`` (``itemsize`` 4 for
+        float32, 2 for float16), for the memory estimates (:mod:`prt.memory`). The
+        default is the plain shape's size; a kind whose working form is larger (a
+        compressed kind's decoded rows, a glossy kind's matrices) overrides it."""
+        n = 1
+        for d in self.plain_shape(1, n_coeffs):
+            n *= d
+        return n * itemsize
+
     def check(self, coeffs):
         """Validate a plain array (shape, dtype); returns (V, C). Raises PrtError."""
         raise NotImplementedError

@@ -220,7 +220,31 @@ def load(path, layout=None, clamp=False, part=0) -> EnvMap:
         log.info("envmap '%s': %dx%d, layout %s (from %s)", p, W, H, layout, why)
     else:
         log.info("envmap '%s': %dx%d, layout %s (given)", p, W, H, layout)
-    return from_array(rgb, layout, clamp=clamp, path=p, _copy=False)
+    env = from_array(rgb, layout, clamp=clamp, path=p, _copy=False)
+    if not np.any(env.pixels):
+        _warn_black(p, part)
+    return env
+
+
+def _warn_black(p, part):
+    """A black map lights nothing: say so (a render would be black without a word), and
+    name the parts of a multi-part EXR that do hold light."""
+    lit = []
+    if exr.file_head(p, "envmap") == exr.MAGIC:
+        n = exr.read(p, part=part).n_parts
+        for k in range(n):
+            if k != part:
+                img = exr.read(p, part=k)
+                if np.any(np.nan_to_num(img.pixels[..., :3]) > 0):
+                    name = img.header.get("name")
+                    lit.append(f"{k} ({name!r})" if name else str(k))
+    if lit:
+        log.warning("envmap '%s': part %d is black everywhere, so the lighting is zero; "
+                    "part(s) %s hold light (prt light --part K reads one)",
+                    p, part, ", ".join(lit))
+    else:
+        log.warning("envmap '%s' is black everywhere: the lighting is zero and every "
+                    "render under it is black", p)
 
 
 def project(envmap: EnvMap, order, supersample=2) -> np.ndarray:

@@ -63,7 +63,7 @@ class Background:
         lighting coefficients (all of their bands) in that direction; ``"color"``: a flat
         colour; ``"transparent"``: black, with the coverage (``vbuffer.alpha``) meant as
         the image's alpha (premultiplied colour, see ``prt.render.image.to_display``).
-    color : (3,) linear RGB for ``"color"``
+    color : (3,) linear RGB for ``"color"``, finite and non-negative
     envmaps : tuple of prt.envmap.EnvMap for ``"envmap"``; several are blended with the
         frame's cross-fade weights
     """
@@ -80,7 +80,12 @@ class Background:
             object.__setattr__(self, "color", (0.0, 0.0, 0.0))
         c = np.asarray(self.color, dtype=np.float64)
         if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise PrtError(f"background colour must be 3 finite numbers, got {self.color!r}")
+            raise ParamError("background", f"colour must be 3 finite numbers, got "
+                             f"{self.color!r}")
+        if np.any(c < 0):  # radiance, like an environment map's pixels: never negative
+            raise ParamError("background", f"colour must be linear radiance >= 0 (negative "
+                             f"values are refused, as in environment maps), got "
+                             f"{','.join(f'{x:g}' for x in c)}")
         object.__setattr__(self, "color", tuple(float(x) for x in c))
         if self.kind == "envmap" and not self.envmaps:
             raise ParamError("envmaps", "must hold an environment map for an 'envmap' background")

@@ -19,6 +19,7 @@ Images are (H, W, 3) float32 linear radiance in the environment map's units, row
 top.
 """
 
+import copy
 import dataclasses
 import time
 
@@ -108,29 +109,39 @@ class Renderer:
         if twins.n_faces != F:
             raise PrtError(f"the twin layer has {twins.n_faces} faces, the mesh {F}")
         n_traced = twins.n_traced
-        traced_camera = camera
+        shift = np.zeros(3)
         if scene is None:
             # far from the world origin, trace about the scene's centre (float32 rays:
             # see prt.geometry.rays.trace_origin); the camera moves with it
             shift = trace_origin(positions)
-            if np.any(shift != 0.0):
-                positions = positions - shift
-                traced_camera = dataclasses.replace(
-                    camera, origin=tuple(np.subtract(camera.origin, shift)),
-                    target=tuple(np.subtract(camera.target, shift)))
+            positions = positions - shift
             scene = RayScene(positions, self.faces[:n_traced])
         elif scene.n_faces != n_traced:
             raise PrtError(f"the ray scene has {scene.n_faces} faces but the mesh traces "
                            f"{n_traced} (twins.n_traced): build it from faces[:n_traced]")
         self.scene = scene
-        self.vbuffer = VisibilityBuffer.trace(traced_camera, self.scene, spp,
-                                              mesh=(positions, self.faces, twins))
+        self.spp = spp
+        self._shift = shift
+        self._mesh = (positions, self.faces, twins)
+        self._positions_world = positions_world
         self._radiance = np.empty((V, 3), np.float32)
+        self._trace(camera)
+        self.timings = {}
+
+    def _trace(self, camera):
+        """Trace the visibility buffer of ``camera`` and what depends on it."""
+        self.camera = camera
+        traced = camera
+        if np.any(self._shift != 0.0):
+            traced = dataclasses.replace(
+                camera, origin=tuple(np.subtract(camera.origin, self._shift)),
+                target=tuple(np.subtract(camera.target, self._shift)))
+        self.vbuffer = VisibilityBuffer.trace(traced, self.scene, self.spp, mesh=self._mesh)
         # a view-dependent kind reads each vertex's direction toward the eye; fixed per
         # camera, like the visibility buffer
         self._view = None
         if self.transfer.kind.view_dependent:
-            eye = np.asarray(camera.origin, dtype=np.float64) - positions_world
+            eye = np.asarray(camera.origin, dtype=np.float64) - self._positions_world
             norm = np.linalg.norm(eye, axis=1, keepdims=True)
             back = -np.asarray(camera.basis()[0], dtype=np.float64)  # a vertex at the eye
             self._view = np.where(norm > 0.0, eye / np.where(norm > 0.0, norm, 1.0), back)
@@ -139,6 +150,15 @@ class Renderer:
         # background is computed, since it is weighted by 1 - alpha.
         self._open = np.flatnonzero(self.vbuffer.alpha.ravel() < 1.0)
         self.timings = {}
+
+    def for_camera(self, camera):
+        """A renderer of the same transfer and ray scene seen by ``camera`` (e.g. a band
+        of rows, :meth:`prt.geometry.camera.Camera.band`): it shares the packed transfer
+        and the Embree scene and traces only its own visibility buffer."""
+        other = copy.copy(self)
+        other._radiance = np.empty_like(self._radiance)
+        other._trace(camera)
+        return other
 
     @classmethod
     def from_transfer(cls, data, camera, spp=DEFAULT_SPP, scene=None):

@@ -66,7 +66,7 @@ class TransferResult:
 
 
 def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None,
-            resume=False, progress=None, chunk_rays=None):
+            resume=False, progress=None, chunk_rays=None, finish=None):
     """Transfer vectors of every vertex of a scene mesh.
 
     Parameters
@@ -78,12 +78,17 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
         256 samples, seed 0; interreflection converged to the default tolerance)
     executor : prt.transfer.executor.Executor, optional (default: a ThreadExecutor of
         ``threads`` threads, all CPUs when None; give one or the other)
-    checkpoint : path, optional, a folder for the finished chunks (removed on success)
-    resume : bool, reuse the finished chunks of an interrupted identical job
+    checkpoint : path, optional, a folder for the finished chunks (removed on success,
+        after ``finish``)
+    resume : bool, reuse the finished chunks of an interrupted identical job (a chunk is
+        validated before use, :mod:`prt.transfer.store`)
     progress : callable(rays_done_now), optional, called in the calling thread after
         each chunk; it may raise (e.g. KeyboardInterrupt) to stop the run
     chunk_rays : int, optional, rays per chunk (default:
         :func:`prt.transfer.plan.chunk_vertices`)
+    finish : callable(TransferResult), optional, writes the result durably (e.g.
+        :func:`prt.io.transferfile.save`); the checkpoint is removed only after it
+        returns, so a failed final write (a full disk) loses no finished chunk
 
     Returns
     -------
@@ -94,7 +99,10 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     t0 = time.perf_counter()
     if settings.mode == "unshadowed":
         T = unshadowed(arrays.normals, settings.order).astype(np.float32)
-        return TransferResult(T, settings, 0, 0, time.perf_counter() - t0)
+        result = TransferResult(T, settings, 0, 0, time.perf_counter() - t0)
+        if finish is not None:
+            finish(result)
+        return result
     if executor is not None and threads is not None:
         raise ParamError("threads", "and executor exclude each other: the executor has its own")
     executor = ThreadExecutor(threads) if executor is None else executor
@@ -108,10 +116,9 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     keys = RESULT_KEYS[settings.mode]
     todo = []
     for i, (lo, hi) in enumerate(plan.bounds):
-        got = store.load(i) if store is not None else None
-        if got is None or got.get("T", np.empty(0)).shape != (hi - lo, C) or not (
-                set(keys) <= set(got)):
-            todo.append(i)  # missing, or not what this job writes: compute it
+        got = None if store is None else store.load(i, lo, hi, keys, V, C)
+        if got is None:
+            todo.append(i)  # missing, damaged or another job's: compute it
             continue
         _collect(i, got, plan, T0, rows)
         if progress is not None:
@@ -120,7 +127,7 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
                                [plan.bounds[i] for i in todo]):
         i = todo[i]
         if store is not None:
-            store.save(i, res)
+            store.save(i, *plan.bounds[i], res)
         _collect(i, res, plan, T0, rows)
         if progress is not None:
             progress(plan.rays(i))
@@ -132,10 +139,13 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     else:
         coeffs, applied = T0.astype(np.float32), 0
     seconds = time.perf_counter() - t0
+    result = TransferResult(coeffs, settings, applied, sum(plan.rays(i) for i in todo),
+                            seconds)
+    if finish is not None:
+        finish(result)
     if store is not None:
         store.clear()
-    return TransferResult(coeffs, settings, applied, sum(plan.rays(i) for i in todo),
-                          seconds)
+    return result
 
 
 def _collect(i, res, plan, T0, rows):

@@ -3,9 +3,14 @@ run resumes without recomputing them.
 
 One ``chunk_NNNNNN.npz`` per finished chunk (written atomically) and a ``manifest.json``
 with the job's key: chunks are reused only by a run with the same key (mesh, settings,
-chunk size, sampling and origin versions). A damaged chunk is recomputed, never trusted.
+chunk size, sampling and origin versions). Every chunk also carries the digest of that
+key and its own vertex range, so a chunk another job wrote into the folder (other
+settings, a race on the manifest) is never loaded. A damaged chunk (unreadable, wrong
+key, shape, dtype, index range or non-finite values: :mod:`prt.transfer.chunkcheck`)
+is recomputed, never trusted. Temporary files of writes a kill interrupted are removed.
 """
 
+import hashlib
 import json
 import logging
 from pathlib import Path
@@ -14,8 +19,12 @@ import numpy as np
 
 from prt import atomic
 from prt.errors import PrtError
+from prt.transfer.chunkcheck import problem
 
 log = logging.getLogger("prt")
+
+#: The files a store owns in its folder (and removes).
+_OWNED = ("chunk_*.npz", "manifest.json", ".chunk_*.tmp.npz", ".manifest.json.*.tmp.json")
 
 
 class ChunkStore:
@@ -32,6 +41,7 @@ class ChunkStore:
     def __init__(self, folder, key, resume):
         self.folder = Path(folder)
         self.key = key
+        self.digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
         manifest = self.folder / "manifest.json"
         ok = False
         if resume and manifest.is_file():
@@ -50,35 +60,75 @@ class ChunkStore:
                                f"{exc.strerror or exc} (is the output folder writable?)"
                                ) from None
             atomic.write_text(manifest, json.dumps(key, sort_keys=True))
+        else:
+            for f in self.folder.glob(".chunk_*.tmp.npz"):  # writes a kill interrupted
+                f.unlink(missing_ok=True)
 
     def _file(self, i):
         return self.folder / f"chunk_{i:06d}.npz"
 
-    def load(self, i):
-        """The arrays of chunk i, or None when it is missing or damaged."""
+    def load(self, i, lo, hi, keys, n_vertices, n_coeffs):
+        """The arrays of chunk i (vertices lo..hi-1), or None when it is missing, damaged
+        or not this job's (:func:`prt.transfer.chunkcheck.problem` for the arguments)."""
         f = self._file(i)
         if not f.is_file():
             return None
         try:
             with np.load(f, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except Exception:  # a damaged chunk is recomputed, never trusted
+                got = {k: z[k] for k in z.files}
+        except Exception:  # any damage at all: recomputed, never trusted
+            got = None
+        why = "unreadable" if got is None else self._foreign(got, i, lo, hi)
+        if why is None:
+            why = problem(got, keys, lo, hi, n_vertices, n_coeffs)
+        if why is not None:
+            log.warning("checkpoint chunk %s is %s; recomputing it", f,
+                        why if why in ("unreadable", "another job's") else f"damaged ({why})")
             return None
+        return got
 
-    def save(self, i, arrays):
-        """Store chunk i's arrays atomically."""
+    def _foreign(self, got, i, lo, hi):
+        key, where = got.pop("key", None), got.pop("bounds", None)
+        if key is None or key.shape != () or str(key) != self.digest:
+            return "another job's"
+        if where is None or where.shape != (3,) or where.tolist() != [i, lo, hi]:
+            return "another job's"
+        return None
+
+    def save(self, i, lo, hi, arrays):
+        """Store chunk i (vertices lo..hi-1) atomically, stamped with the job's key."""
         with atomic.atomic_path(self._file(i)) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez(fh, **arrays)
+                np.savez(fh, key=np.str_(self.digest), bounds=np.array([i, lo, hi]),
+                         **arrays)
 
     def clear(self):
-        """Remove the chunks and the manifest (and the folder, when nothing else is in it)."""
-        if self.folder.is_dir():
-            for f in self.folder.glob("chunk_*.npz"):
-                f.unlink()
-            for f in self.folder.glob("manifest.json"):
-                f.unlink()
-            try:
-                self.folder.rmdir()
-            except OSError:
-                pass  # someone else's files are in there: leave them
+        """Remove the chunks, the manifest and stray temporary files (and the folder, when
+        nothing else is in it)."""
+        _clear(self.folder)
+
+
+def _clear(folder):
+    if folder.is_dir():
+        for pattern in _OWNED:
+            for f in folder.glob(pattern):
+                f.unlink(missing_ok=True)
+        try:
+            folder.rmdir()
+        except OSError:
+            pass  # someone else's files are in there: leave them
+
+
+def chunks_in(folder):
+    """How many finished chunks a checkpoint folder holds (0 when it is missing)."""
+    folder = Path(folder)
+    return sum(1 for _ in folder.glob("chunk_*.npz")) if folder.is_dir() else 0
+
+
+def discard_if_empty(folder):
+    """Remove a checkpoint folder that holds no finished chunk (a job that failed before
+    finishing one leaves nothing behind); returns the chunks kept."""
+    n = chunks_in(folder)
+    if n == 0:
+        _clear(Path(folder))
+    return n

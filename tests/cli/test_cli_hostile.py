@@ -89,9 +89,10 @@ def test_atomic_path_names_the_output_and_leaves_nothing(tmp_path):
     assert target.is_dir() and not any(target.iterdir())
     (tmp_path / "f.txt").write_text("file")
     bad = tmp_path / "f.txt" / "sub" / "x.bin"
-    with pytest.raises(OSError) as info:  # the output's name, not a temporary file's
+    with pytest.raises(PrtError) as info:  # the output's name and what is in the way
         atomic.write_bytes(bad, b"x")
-    assert info.value.filename == str(bad)
+    assert str(bad) in str(info.value) and "'" + str(tmp_path / "f.txt") + "' is a file" in str(
+        info.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.txt", "out.bin"]
 
 

@@ -156,7 +156,7 @@ def test_bad_input_is_one_line_exit_1(scene_file, tmp_path, capsys, edit, args, 
 
 
 def test_missing_scene_and_usage_errors(tmp_path, capsys):
-    assert main(["precompute", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o")]) == 1
+    assert main(["precompute", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o.npz")]) == 1
     assert "not found" in capsys.readouterr().err
     with pytest.raises(SystemExit) as info:
         main(["precompute", "x.toml"])  # -o is required

@@ -141,7 +141,7 @@ def test_bad_input(call, match):
 def test_unwritable_png(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    with pytest.raises(PrtError, match="cannot write PNG"):
+    with pytest.raises(PrtError, match="cannot write .*a.png.*is a file"):
         image.write_png(blocker / "a.png", np.zeros((2, 2, 3), np.uint8))
 
 

@@ -107,13 +107,16 @@ def test_the_job_key_changes_with_what_changes_the_chunks(mesh):
 def test_store_keeps_one_job_and_distrusts_damage(tmp_path):
     folder = tmp_path / "ck"
     s = ChunkStore(folder, {"job": 1}, resume=False)
-    s.save(0, {"T": np.ones((2, 4))})
-    s.save(1, {"T": np.zeros((2, 4))})
+    s.save(0, 0, 2, {"T": np.ones((2, 4))})
+    s.save(1, 2, 4, {"T": np.zeros((2, 4))})
     (folder / "chunk_000001.npz").write_bytes(b"garbage")
     again = ChunkStore(folder, {"job": 1}, resume=True)
-    np.testing.assert_array_equal(again.load(0)["T"], np.ones((2, 4)))
-    assert again.load(1) is None and again.load(7) is None
+    load = {0: lambda st: st.load(0, 0, 2, ("T",), 4, 4),
+            1: lambda st: st.load(1, 2, 4, ("T",), 4, 4)}
+    np.testing.assert_array_equal(load[0](again)["T"], np.ones((2, 4)))
+    assert load[1](again) is None and again.load(7, 14, 16, ("T",), 16, 4) is None
+    assert again.load(0, 0, 2, ("T",), 4, 9) is None  # not this job's shape
     other = ChunkStore(folder, {"job": 2}, resume=True)  # another job: starts over
-    assert other.load(0) is None
+    assert load[0](other) is None
     other.clear()
     assert not folder.exists()

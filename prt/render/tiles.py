@@ -1,0 +1,112 @@
+"""Large frames in bands of rows, and the memory a render or a relight needs.
+
+Tracing the visibility buffer of a frame costs about 100 bytes per camera sample at its
+peak (float64 rays, hits, their side-classified copies), ~440 bytes per pixel at 4 spp:
+a 16384 x 16384 frame would need ~120 GB at once. :func:`render` traces and resolves the
+frame one band of rows at a time (:meth:`prt.geometry.camera.Camera.band`, sharing the
+packed transfer and the Embree scene: :meth:`prt.render.renderer.Renderer.for_camera`),
+so only the image itself (12 bytes per pixel, float32 RGB) and one band's buffers are
+held. Every pixel is computed exactly as the untiled path computes it (the same rays,
+jittered positions included, and the same per-pixel kernels), so the image is the same
+bit for bit.
+
+A relight keeps its visibility buffer for every frame, so it cannot be banded; its
+estimate counts the whole buffer (:func:`relight_bytes`).
+"""
+
+import numpy as np
+
+from prt import memory
+from prt.kinds import registry
+from prt.render.renderer import Renderer
+
+#: Bytes a band may use while it is traced: 256 MiB keeps the per-band overhead (one
+#: Python round trip, one shading pass over the vertices) below 1% of a band's tracing.
+BAND_BYTES = 256 << 20
+
+#: Peak bytes per camera sample while a buffer is traced (float64 origins, directions
+#: and their intermediates, hits, the classified copies), and per pixel (the centre
+#: directions, the coverage, the background of the open pixels).
+BYTES_PER_SAMPLE = 110
+BYTES_PER_PIXEL = 300
+
+
+def band_rows(width, spp, budget=BAND_BYTES):
+    """Rows per band so that a band's buffers stay under ``budget`` bytes (at least 1)."""
+    per_row = width * (spp * BYTES_PER_SAMPLE + BYTES_PER_PIXEL)
+    return max(1, int(budget // per_row))
+
+
+def _transfer_bytes(n_vertices, n_coeffs, kind):
+    # the transfer as loaded and packed once, the per-vertex radiance and mesh
+    return 2 * n_vertices * registry.get(kind).bytes_per_vertex(n_coeffs) + 64 * n_vertices
+
+
+def _output_bytes(pixels, suffix, transparent):
+    """Bytes of writing a (H, W, 3) float32 image of ``pixels`` pixels as ``suffix``."""
+    if suffix == ".exr":
+        return pixels * 12  # the channel planes handed to OpenEXR
+    # finite check, 8-bit pixels, Pillow's copy; straight colour for an alpha channel
+    return pixels * (3 + 4 + 4) + (pixels * 36 if transparent else 0)
+
+
+def render_bytes(width, height, spp, n_vertices, n_coeffs, kind, suffix=".png",
+                 transparent=False):
+    """Estimated peak bytes of :func:`render` plus writing the image."""
+    pixels = width * height
+    rows = min(height, band_rows(width, spp))
+    band = rows * width * (spp * BYTES_PER_SAMPLE + BYTES_PER_PIXEL)
+    image = pixels * (12 + (4 if transparent else 0))
+    return (image + band + _transfer_bytes(n_vertices, n_coeffs, kind)
+            + _output_bytes(pixels, suffix, transparent))
+
+
+def relight_bytes(width, height, spp, n_vertices, n_coeffs, kind):
+    """Estimated peak bytes of a relighting animation: the whole visibility buffer (kept
+    for every frame: 12 bytes per sample, the directions and coverage), tracing it, and
+    one frame and its 8-bit copies."""
+    pixels = width * height
+    return (pixels * (spp * (BYTES_PER_SAMPLE + 12) + BYTES_PER_PIXEL + 12 + 11)
+            + _transfer_bytes(n_vertices, n_coeffs, kind))
+
+
+def check(what, need):
+    """Refuse a render or relight that does not fit (:func:`prt.memory.require`)."""
+    memory.require(what, need, "reduce --size or --spp")
+
+
+def render(data, camera, light, spp=4, rotation=None, background=None, rows=None,
+           alpha=False):
+    """One frame of ``camera``, traced and resolved in bands of rows.
+
+    Parameters
+    ----------
+    data : prt.io.transferfile.TransferData, the precomputed scene
+    camera : prt.geometry.camera.Camera, the whole frame
+    spp : int, visibility samples per pixel
+    light, rotation, background : as for :meth:`prt.render.renderer.Renderer.frame`
+    rows : int, optional, rows per band (default :func:`band_rows`)
+    alpha : bool, also return the (H, W) float32 coverage
+
+    Returns
+    -------
+    image (H, W, 3) float32 linear radiance, coverage (H, W) float32 or None, and the
+    renderer of the last band (its ``timings`` summed over the bands).
+    """
+    H, W = camera.height, camera.width
+    rows = band_rows(W, spp) if rows is None else max(1, int(rows))
+    img = np.empty((H, W, 3), np.float32)
+    cover = np.empty((H, W), np.float32) if alpha else None
+    renderer, timings = None, {}
+    for lo in range(0, H, rows):
+        band = camera.band(lo, min(H, lo + rows))
+        renderer = (Renderer.from_transfer(data, band, spp=spp) if renderer is None
+                    else renderer.for_camera(band))
+        renderer.frame(light, rotation=rotation, background=background,
+                       out=img[lo:lo + band.height])
+        if alpha:
+            cover[lo:lo + band.height] = renderer.vbuffer.alpha
+        for k, ms in renderer.timings.items():
+            timings[k] = timings.get(k, 0.0) + ms
+    renderer.timings = timings
+    return img, cover, renderer

@@ -1,0 +1,47 @@
+"""Validation of a stored chunk before anything uses it.
+
+A checkpoint chunk is a file on disk: it may be truncated, rewritten by hand, left by a
+job with other settings, or hold NaN. Nothing of it reaches a numba kernel (which indexes
+without bounds checks) or the output until :func:`problem` finds nothing wrong with its
+shapes, dtypes, index ranges and values; the job's key is checked by
+:class:`prt.transfer.store.ChunkStore`.
+"""
+
+import numpy as np
+
+
+def problem(got, keys, lo, hi, n_vertices, n_coeffs):
+    """Why chunk ``got`` (name -> array) cannot be the result of vertices lo..hi-1, or None.
+
+    Parameters
+    ----------
+    got : dict of arrays, as loaded
+    keys : tuple of str, the members the mode's estimator writes
+        (:data:`prt.transfer.estimators.RESULT_KEYS`)
+    lo, hi : int, the chunk's vertex range
+    n_vertices, n_coeffs : int, V and C of the job
+    """
+    B = hi - lo
+    missing = [k for k in keys if k not in got]
+    if missing:
+        return f"missing {', '.join(missing)}"
+    T = got["T"]
+    if T.dtype != np.float64 or T.shape != (B, n_coeffs):
+        return f"T is {T.dtype} {T.shape}, expected float64 {(B, n_coeffs)}"
+    if not np.all(np.isfinite(T)):
+        return "T holds NaN or Inf"
+    if "indptr" not in keys:
+        return None
+    ip, ix, dt = got["indptr"], got["indices"], got["data"]
+    if ip.dtype != np.int64 or ip.shape != (B + 1,):
+        return f"indptr is {ip.dtype} {ip.shape}, expected int64 {(B + 1,)}"
+    if ix.dtype != np.int32 or dt.dtype != np.float32 or ix.ndim != 1 or dt.shape != ix.shape:
+        return (f"indices/data are {ix.dtype} {ix.shape} / {dt.dtype} {dt.shape}, expected "
+                f"int32 / float32 of one length")
+    if ip[0] != 0 or ip[-1] != ix.shape[0] or np.any(np.diff(ip) < 0):
+        return "indptr is not a non-decreasing row index from 0 to len(indices)"
+    if ix.size and (ix.min() < 0 or ix.max() >= n_vertices):
+        return f"indices outside [0, {n_vertices})"
+    if not np.all(np.isfinite(dt)):
+        return "data holds NaN or Inf"
+    return None
