@@ -15,7 +15,7 @@ import numpy as np
 
 from prt._jit import jit
 from prt.errors import PrtError
-from prt.geometry.mesh import face_areas
+from prt.geometry.mesh import diagonal, face_areas
 
 
 def vertex_normals(vertices, faces, weighting="angle"):
@@ -132,7 +132,11 @@ def crease_normals(vertices, faces, crease_angle=CREASE_ANGLE):
         raise PrtError(f"crease_angle must be in [0, 180] degrees, got {crease_angle!r}")
     if a >= 180.0 or f.shape[0] == 0:
         return v, f, vertex_normals(v, f), np.arange(v.shape[0])
-    m = trimesh.Trimesh(v, f, process=False, validate=False)
+    # Angles do not change under translation and uniform scale, but trimesh's face
+    # normals use absolute zero tolerances: at scale 1e-5 every face normal of a small
+    # sphere came out zero and every edge "sharp". Measure the mesh at its own size.
+    u = (v - v.min(axis=0)) / diagonal(v)
+    m = trimesh.Trimesh(u, f, process=False, validate=False)
     pairs = np.ascontiguousarray(m.face_adjacency, dtype=np.int64)
     edges = np.ascontiguousarray(m.face_adjacency_edges, dtype=np.int64)
     # a small slack keeps an exact 90-degree edge hard at crease_angle = 90

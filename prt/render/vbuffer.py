@@ -57,7 +57,10 @@ def _resolve_kernel(prim, bu, bv, faces, values, background, out):
     fraction of each pixel's samples.
     """
     H, W, S = prim.shape
-    step = 0 if background.shape[0] == 1 else 1  # a flat colour repeats pixel (0, 0)
+    # a flat colour (1, 1, 3) repeats pixel (0, 0); judged per axis, so a one-row image
+    # (1, W, 3) is an image, not a colour
+    si = 0 if background.shape[0] == 1 else 1
+    sj = 0 if background.shape[1] == 1 else 1
     inv = 1.0 / S
     for i in prange(H):
         for j in range(W):
@@ -80,8 +83,8 @@ def _resolve_kernel(prim, bu, bv, faces, values, background, out):
                 r += w0 * values[a, 0] + w1 * values[c, 0] + w2 * values[d, 0]
                 g += w0 * values[a, 1] + w1 * values[c, 1] + w2 * values[d, 1]
                 b += w0 * values[a, 2] + w1 * values[c, 2] + w2 * values[d, 2]
-            bi = i * step
-            bj = j * step
+            bi = i * si
+            bj = j * sj
             m = miss * inv
             out[i, j, 0] = r * inv + m * background[bi, bj, 0]
             out[i, j, 1] = g * inv + m * background[bi, bj, 1]
