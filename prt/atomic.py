@@ -37,7 +37,14 @@ def atomic_path(path):
     path = Path(path)
     if path.is_dir():
         raise PrtError(f"cannot write {str(path)!r}: it is a folder; give a file name")
-    make_folder(path.parent, path)
+    with new_folders(path.parent):  # a failed write leaves no folder it made
+        make_folder(path.parent, path)
+        with _replaced(path) as tmp:
+            yield tmp
+
+
+@contextlib.contextmanager
+def _replaced(path):
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
                                    dir=path.parent)

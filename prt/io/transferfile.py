@@ -117,6 +117,11 @@ class TransferData(Surface):
         _check(self, "transfer data")
 
 
+def _finite(a, rows=1 << 16):
+    """Whether every value of ``a`` is finite, in blocks of rows (no full-size mask)."""
+    return all(np.isfinite(a[i:i + rows]).all() for i in range(0, a.shape[0], rows))
+
+
 def _check(d, where):
     if d.mode not in MODES:
         raise PrtError(f"{where}: unknown transfer mode {d.mode!r} (one of {', '.join(MODES)})")
@@ -150,6 +155,9 @@ def _check(d, where):
         problems.append(f"double_sided {d.double_sided.shape}")
     if problems:
         raise PrtError(f"{where}: inconsistent shapes: {'; '.join(problems)}")
+    bad = [name for name in ("positions", "normals", "coeffs") if not _finite(getattr(d, name))]
+    if bad:  # NaN would shade every frame black or NaN with no word of where it came from
+        raise PrtError(f"{where}: {' and '.join(bad)} contain NaN or Inf")
     try:
         d.twins = TwinLayer.of(None if d.twins is None else d.twins.face_twin,
                                None if d.twins is None else d.twins.n_traced, n_f)
