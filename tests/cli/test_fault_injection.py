@@ -5,6 +5,8 @@ for byte, and nothing else is left (no checkpoint, lock or temporary file).
 The kill points are drawn with a fixed seed from every event a run meets
 (:mod:`support.faults`), stratified so each kind of event is hit."""
 
+import os
+
 import numpy as np
 import pytest
 import trimesh
@@ -86,7 +88,8 @@ def test_kills_at_random_points_resume_to_the_same_file(job, tmp_path):
     assert len(survived) == len(points)
 
 
-@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("PRT_FAULT_SWEEP"),
+                    reason="the exhaustive sweep (~20 s): set PRT_FAULT_SWEEP=1")
 def test_kills_at_every_event_resume_to_the_same_file(job, tmp_path):
     survived = [_kill_and_resume(job, tmp_path, k) for k in range(1, len(job[2]) + 1)]
     print(f"\nfault injection (every event): {len(survived)} kills survived")
