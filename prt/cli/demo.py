@@ -121,7 +121,10 @@ def cached_transfer(sc, mesh_fn, st, cache_dir, threads):
             return data, None
         except PrtError as exc:  # stale or damaged: recompute rather than fail
             log.warning("ignoring cache file (%s); recomputing", exc)
+    from prt.transfer import footprint
+
     mesh = mesh_fn()
+    footprint.check_precompute(mesh.positions.shape[0], mesh.faces.shape[0], st)
     log.info("%s transfer: %d vertices, %s ...", mode, mesh.positions.shape[0], st.describe())
     res = compute(mesh, st, threads=threads)
     data = transferfile.TransferData.from_result(mesh, res, sc.hash)
@@ -219,12 +222,15 @@ def run(args):
 
 def _demo(args, sc, camera, base, root, exposure, t_start):
     from prt.lighting import envmap
-    from prt.render import image, relight
+    from prt.render import image, relight, tiles
     from prt.render.background import Background
     from prt.render.renderer import Renderer
 
     st, samples = base, base.samples
     out_dir, cache_dir = root / "demo", root / "cache"
+    # three renderers (one buffer each) and the animation: checked before any transfer
+    tiles.check(f"the demo's {camera.width}x{camera.height} images at {args.spp} spp",
+                3 * tiles.relight_bytes(camera.width, camera.height, args.spp, 0, 1, "channel"))
 
     # 1-2. Transfer, cached by scene hash. The mesh is built only if something is missing.
     built = []
@@ -241,6 +247,7 @@ def _demo(args, sc, camera, base, root, exposure, t_start):
     t_pre = time.perf_counter()
 
     # 3. Lighting once; one visibility buffer's worth of rays per mode (shared Embree scene).
+    inter = transfers["interreflected"]
     env = envmap.load(sc.lighting.envmap, layout=sc.lighting.layout)
     light = envmap.project(env, st.order)
     q = sc.lighting.rotation
@@ -259,7 +266,6 @@ def _demo(args, sc, camera, base, root, exposure, t_start):
         image.write_exr(out_dir / f"{mode}.exr", images[mode])
         pictures.append(image.to_display(images[mode], exposure))
         image.write_png(out_dir / f"{mode}.png", pictures[-1])
-    inter = transfers["interreflected"]
     labels = ["unshadowed", "shadowed",
               f"interreflected ({inter.bounces} bounce{'s' if inter.bounces != 1 else ''})"]
     footer = (f"{sc.path.name}: {first.positions.shape[0]} vertices, order {st.order}, "

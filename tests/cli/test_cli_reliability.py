@@ -176,3 +176,17 @@ def test_missing_output_folders_are_created(d, tmp_path):
     assert main(["render", str(d / "scene.toml"), "-t", str(d / "t.npz"), "-o", str(out),
                  "-q"]) == 0
     assert out.is_file()
+
+
+def test_a_demo_that_does_not_fit_is_refused(d, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv(memory.AVAILABLE_ENV, "300M")
+    assert main(["demo", "--scene", str(d / "scene.toml"), "-o", str(tmp_path / "demo"),
+                 "--size", "4096x4096", "--frames", "1", "--samples", "16", "-q"]) == 1
+    assert "4096x4096" in _error(capsys)
+    monkeypatch.setenv(memory.AVAILABLE_ENV, "2M")
+    assert main(["demo", "--scene", str(d / "scene.toml"), "-o", str(tmp_path / "demo"),
+                 "--size", "16x16", "--frames", "1", "--samples", "64", "-q"]) == 1
+    assert "precomputing" in _error(capsys)
+    # only what was computed before the refusal stays: the cached unshadowed transfer
+    left = sorted(str(p.relative_to(tmp_path)) for p in (tmp_path / "demo").rglob("*"))
+    assert left[0] == "demo/cache" and len(left) == 2 and left[1].endswith("unshadowed-o2-exact.npz")
