@@ -126,7 +126,6 @@ class Renderer:
         self._positions_world = positions_world
         self._radiance = np.empty((V, 3), np.float32)
         self._trace(camera)
-        self.timings = {}
 
     def _trace(self, camera):
         """Trace the visibility buffer of ``camera`` and what depends on it."""
