@@ -23,6 +23,11 @@ Stages (issue 7):
 * ``relight`` — frames/s of a 512x512 frame of the bunny at order 5 (shade + interpolate at
   the visibility buffer, ``prt.render.renderer.Renderer.frame``), with and without PNG
   encoding; baseline: the shade alone.
+* ``glossy`` — the glossy bunny (every vertex a Phong vertex, order 5): the shadowed and
+  interreflected glossy precompute in rays/s against raw embreex on its own (uniform)
+  rays; the memory of its matrices; a 512x512 relit frame (per-pixel glossy shading) in
+  frames/s against the bandwidth bound of reading the matrices and the per-pixel weights
+  once (paired streaming reads), and its two kernels alone against their own reads.
 
 How it measures: every figure is the median of ``--repeat`` runs after one warm-up call.
 The warm-up call of each numba-compiled function includes its compilation (or the load of
@@ -57,7 +62,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FULL_BUNNY = ROOT.parent / "shared" / "data" / "meshes" / "stanford-bunny.obj"
 SCENE_BUNNY = ROOT / "scenes" / "meshes" / "bunny.ply"
-STAGES = ("compile", "sh", "project", "precompute", "shade", "relight")
+STAGES = ("compile", "sh", "project", "precompute", "shade", "relight", "glossy")
 
 
 # --------------------------------------------------------------------------- timing
@@ -417,6 +422,79 @@ def bench_relight(rep, quick, repeat):
             "shade alone", med, first, runs, ms_per_frame=med * 1e3)
     rep.add("relight", f"frame + PNG encode, {case}", 1 / pmed, "frames/s", 1 / med,
             "frame without PNG", pmed, pfirst, pruns, ms_per_frame=pmed * 1e3)
+
+
+def bench_glossy(rep, quick, repeat):
+    """Glossy transfer of the bunny: precompute rays/s, matrix memory, relit frames/s."""
+    from types import SimpleNamespace
+
+    import numba
+
+    from prt.geometry import camera
+    from prt.geometry.raycast import default_threads
+    from prt.render.renderer import Renderer
+    from prt.settings import TransferSettings
+    from prt.shading.shade import prepare
+    from prt.transfer import plan
+    from prt.transfer.compute import compute
+
+    path, bunny = _bunny(quick)
+    V = len(bunny.positions)
+    bunny = SimpleNamespace(**vars(bunny), glossy=np.ones(V, bool),
+                            specular=np.full((V, 3), 0.4), exponent=np.full(V, 16.0))
+    samples = 64 if quick else 256
+    threads = default_threads()
+    origins, dirs = plan.vertex_rays(bunny, 0, V, samples, seed=0)
+    emb = _embree_scene(bunny.positions, bunny.faces)
+    name = f"{path.name}, V={V}, {samples} rays/vertex"
+    results = {}
+    for mode, query in (("shadowed", "OCCLUDED"), ("interreflected", "INTERSECT")):
+        st = TransferSettings(order=5, mode=mode, samples=samples, seed=0,
+                              bounces=2 if mode == "interreflected" else None)
+        raw, med, first, rr, ratio = paired(
+            lambda q=query: _cast(emb, origins, dirs, q, threads),
+            lambda s=st: results.__setitem__(s.mode, compute(bunny, s, threads=threads)),
+            max(3, repeat // 2))
+        rep.add("glossy", f"{mode} glossy order 5 ({name})", len(origins) / med, "rays/s",
+                len(origins) / raw, f"raw {query} on the same rays (paired runs)", med,
+                first, rr, pair_ratio=ratio)
+        M = results[mode].coeffs.matrix
+        rep.add("glossy", f"{mode} matrices ({M.shape[0]} x {'x'.join(map(str, M.shape[1:]))}"
+                f" float32)", M.nbytes / 2 ** 20, "MiB", higher_is_better=False,
+                bytes_per_vertex=M.nbytes // M.shape[0])
+    size = 256 if quick else 512
+    p = bunny.positions
+    centre = (p.min(0) + p.max(0)) / 2
+    extent = float(np.linalg.norm(p.max(0) - p.min(0)))
+    cam = camera.Camera(tuple(centre + [0.0, 0.25 * extent, 1.6 * extent]), tuple(centre),
+                        vfov=35.0, width=size, height=size)
+    T = prepare(results["interreflected"].coeffs)
+    smed, _, _ = timed(lambda: Renderer(cam, p, bunny.faces, T, bunny.albedo, spp=4,
+                                        normals=bunny.normals), 1)
+    r = Renderer(cam, p, bunny.faces, T, bunny.albedo, spp=4, normals=bunny.normals)
+    light = np.random.default_rng(3).normal(size=(25, 3)) * 0.3
+    light[0] = 3.0
+    buf = np.empty((size, size, 3), np.float32)
+    stream = _StreamRead(numba.get_num_threads())
+    mwords, pwords = _words(T.data.matrix), _words(r._pixels._eG)
+    case = f"{size}x{size}, {path.name} V={V}, order 5, 4 spp, glossy_channel"
+    bmed, med, first, runs, ratio = paired(
+        lambda: (stream(mwords), stream(pwords)), lambda: r.frame(light, out=buf), repeat)
+    rep.add("glossy", f"relit frame, {case}", 1 / med, "frames/s", 1 / bmed,
+            "reading matrices + pixel weights once (paired)", med, first, runs,
+            ms_per_frame=med * 1e3, pair_ratio=ratio,
+            bytes=int(T.data.matrix.nbytes + r._pixels.nbytes))
+    kind = T.kind
+    LT = kind.transferred(T.data, light)
+    for what, fn, words in (
+            ("transferred radiance M L", lambda: kind.transferred(T.data, light, LT), mwords),
+            ("per-pixel BRDF sum", lambda: r._pixels.add(LT, buf), pwords)):
+        bmed, med, first, runs, ratio = paired(lambda w=words: stream(w), fn, repeat)
+        rep.add("glossy", f"{what}, {case}", med * 1e3, "ms", bmed * 1e3,
+                "streaming read of its bytes (paired)", med, first, runs,
+                higher_is_better=False, pair_ratio=ratio)
+    rep.add("glossy", f"per-camera setup (visibility buffer + pixel weights), {case}",
+            smed * 1e3, "ms", higher_is_better=False)
 
 
 def markdown(records, meta):

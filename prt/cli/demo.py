@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from prt.cli.options import add_command
+from prt import atomic
+from prt.cli.options import add_command, check_output
 from prt.errors import PrtError
 from prt.settings import MAX_FPS, MAX_SPP, MODES, nonneg_int, positive_float, positive_int
 
@@ -120,7 +121,11 @@ def cached_transfer(sc, mesh_fn, st, cache_dir, threads):
             return data, None
         except PrtError as exc:  # stale or damaged: recompute rather than fail
             log.warning("ignoring cache file (%s); recomputing", exc)
+    from prt.transfer import footprint
+
     mesh = mesh_fn()
+    footprint.check_precompute(mesh.positions.shape[0], mesh.faces.shape[0], st,
+                               n_glossy=int(mesh.glossy.sum()))
     log.info("%s transfer: %d vertices, %s ...", mode, mesh.positions.shape[0], st.describe())
     res = compute(mesh, st, threads=threads)
     data = transferfile.TransferData.from_result(mesh, res, sc.hash)
@@ -203,10 +208,6 @@ def _check_args(args):
 def run(args):
     from prt.cli.view import parse_size
     from prt.io import scene as scenemod
-    from prt.lighting import envmap
-    from prt.render import image, relight
-    from prt.render.background import Background
-    from prt.render.renderer import Renderer
 
     t_start = time.perf_counter()
     exposure = _check_args(args)
@@ -215,11 +216,22 @@ def run(args):
         raise PrtError(f"{sc.path}: the demo needs a [camera] and a [lighting] table")
     camera = sc.camera if args.size is None else sc.camera.resized(*parse_size(args.size))
     base = sc.transfer.override(samples=args.samples, bounces=args.bounces)
+    root = check_output(args.output, None)
+    with atomic.new_folders(root):  # a failed demo leaves no empty folders behind
+        return _demo(args, sc, camera, base, root, exposure, t_start)
+
+
+def _demo(args, sc, camera, base, root, exposure, t_start):
+    from prt.lighting import envmap
+    from prt.render import image, relight, tiles
+    from prt.render.background import Background
+    from prt.render.renderer import Renderer
+
     st, samples = base, base.samples
-    root = Path(args.output)
-    if root.exists() and not root.is_dir():
-        raise PrtError(f"-o {str(root)!r} exists and is not a folder")
     out_dir, cache_dir = root / "demo", root / "cache"
+    # three renderers (one buffer each) and the animation: checked before any transfer
+    tiles.check(f"the demo's {camera.width}x{camera.height} images at {args.spp} spp",
+                3 * tiles.relight_bytes(camera.width, camera.height, args.spp, 0, 1, "channel"))
 
     # 1-2. Transfer, cached by scene hash. The mesh is built only if something is missing.
     built = []
@@ -236,6 +248,7 @@ def run(args):
     t_pre = time.perf_counter()
 
     # 3. Lighting once; one visibility buffer's worth of rays per mode (shared Embree scene).
+    inter = transfers["interreflected"]
     env = envmap.load(sc.lighting.envmap, layout=sc.lighting.layout)
     light = envmap.project(env, st.order)
     q = sc.lighting.rotation
@@ -254,7 +267,6 @@ def run(args):
         image.write_exr(out_dir / f"{mode}.exr", images[mode])
         pictures.append(image.to_display(images[mode], exposure))
         image.write_png(out_dir / f"{mode}.png", pictures[-1])
-    inter = transfers["interreflected"]
     labels = ["unshadowed", "shadowed",
               f"interreflected ({inter.bounces} bounce{'s' if inter.bounces != 1 else ''})"]
     footer = (f"{sc.path.name}: {first.positions.shape[0]} vertices, order {st.order}, "

@@ -177,6 +177,15 @@ class GlossyKind(TransferKind):
     def matches(self, shape):
         return False  # not a bare array: GlossyTransfer names its kind
 
+    def bytes_per_vertex(self, n_coeffs, itemsize=4):
+        # an upper bound: every vertex glossy (a vector and a matrix)
+        return self.channels * n_coeffs * (1 + n_coeffs) * itemsize
+
+    def sample_bytes(self, n_coeffs):
+        # per glossy sample: its BRDF coefficients (C, 3) float32 while the weights are
+        # folded, and up to three (pixel, vertex) weights (C, 3) float32 (prt.render.glossy)
+        return 4 * 12 * n_coeffs
+
     def plain_shape(self, n_vertices, n_coeffs):
         return self.vector_kind.plain_shape(n_vertices, n_coeffs)
 

@@ -75,7 +75,7 @@ class TransferResult:
 
 
 def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None,
-            resume=False, progress=None, chunk_rays=None):
+            resume=False, progress=None, chunk_rays=None, finish=None):
     """Transfer vectors of every vertex of a scene mesh.
 
     Parameters
@@ -87,12 +87,17 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
         256 samples, seed 0; interreflection converged to the default tolerance)
     executor : prt.transfer.executor.Executor, optional (default: a ThreadExecutor of
         ``threads`` threads, all CPUs when None; give one or the other)
-    checkpoint : path, optional, a folder for the finished chunks (removed on success)
-    resume : bool, reuse the finished chunks of an interrupted identical job
+    checkpoint : path, optional, a folder for the finished chunks (removed on success,
+        after ``finish``)
+    resume : bool, reuse the finished chunks of an interrupted identical job (a chunk is
+        validated before use, :mod:`prt.transfer.store`)
     progress : callable(rays_done_now), optional, called in the calling thread after
         each chunk; it may raise (e.g. KeyboardInterrupt) to stop the run
     chunk_rays : int, optional, rays per chunk (default:
         :func:`prt.transfer.plan.chunk_vertices`)
+    finish : callable(TransferResult), optional, writes the result durably (e.g.
+        :func:`prt.io.transferfile.save`); the checkpoint is removed only after it
+        returns, so a failed final write (a full disk) loses no finished chunk
 
     Returns
     -------
@@ -104,7 +109,10 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     if settings.mode == "unshadowed":
         T = unshadowed(arrays.normals, settings.order)
         coeffs = _with_matrices(mesh, arrays, settings, T.astype(np.float32), None, None)
-        return TransferResult(coeffs, settings, 0, 0, time.perf_counter() - t0)
+        result = TransferResult(coeffs, settings, 0, 0, time.perf_counter() - t0)
+        if finish is not None:
+            finish(result)
+        return result
     if executor is not None and threads is not None:
         raise ParamError("threads", "and executor exclude each other: the executor has its own")
     executor = ThreadExecutor(threads) if executor is None else executor
@@ -117,11 +125,12 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     parts = [None] * len(plan.bounds)
     todo = []
     for i, (lo, hi) in enumerate(plan.bounds):
-        got = store.load(i) if store is not None else None
-        keys = result_keys(settings.mode, bool(arrays.glossy[lo:hi].any()))
-        if got is None or got.get("T", np.empty(0)).shape != (hi - lo, C) or not (
-                set(keys) <= set(got)):
-            todo.append(i)  # missing, or not what this job writes: compute it
+        n_glossy = int(np.count_nonzero(arrays.glossy[lo:hi]))
+        keys = result_keys(settings.mode, n_glossy > 0)
+        got = None if store is None else store.load(
+            i, lo, hi, keys, V, C, n_glossy=n_glossy, n_faces=arrays.faces.shape[0])
+        if got is None:
+            todo.append(i)  # missing, damaged or another job's: compute it
             continue
         _collect(i, got, plan, T0, parts)
         if progress is not None:
@@ -130,7 +139,7 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
                                [plan.bounds[i] for i in todo]):
         i = todo[i]
         if store is not None:
-            store.save(i, res)
+            store.save(i, *plan.bounds[i], res)
         _collect(i, res, plan, T0, parts)
         if progress is not None:
             progress(plan.rays(i))
@@ -144,10 +153,13 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
         coeffs, applied = T0.astype(np.float32), 0
     coeffs = _with_matrices(mesh, arrays, settings, coeffs, parts, plan)
     seconds = time.perf_counter() - t0
+    result = TransferResult(coeffs, settings, applied, sum(plan.rays(i) for i in todo),
+                            seconds)
+    if finish is not None:
+        finish(result)
     if store is not None:
         store.clear()
-    return TransferResult(coeffs, settings, applied, sum(plan.rays(i) for i in todo),
-                          seconds)
+    return result
 
 
 def _warn_sharp(mesh, g, order):

@@ -207,7 +207,8 @@ class Plan:
 
 
 def vertex_rays(mesh, lo, hi, samples, seed=0):
-    """The exact float32 rays the precompute casts for vertices lo..hi-1.
+    """The exact float32 rays the precompute casts for vertices lo..hi-1 (uniform over the
+    hemisphere for the vertices of glossy objects, ``mesh.glossy``).
 
     Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major, in world
     coordinates (the precompute itself traces a scene far from the origin about its
@@ -217,5 +218,6 @@ def vertex_rays(mesh, lo, hi, samples, seed=0):
     a = mesh_arrays(mesh)
     origins, eps = ray_origins(a.positions, a.faces, a.normals)
     smp = sampler(positive_int(samples, "samples"), 1)
-    O, D, _, _ = smp.rays(origins, a.normals, eps, int(lo), int(hi), check_seed(seed))
+    O, D, _, _ = smp.rays(origins, a.normals, eps, int(lo), int(hi), check_seed(seed),
+                          a.glossy)
     return O, D

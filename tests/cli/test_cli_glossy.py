@@ -106,5 +106,5 @@ def test_vertex_radiance_needs_a_npy_name(folder, capsys):
     d = folder
     assert main(["render", str(d / "glossy.toml"), "-t", str(d / "glossy.npz"), "-o",
                  str(d / "y.png"), "--vertex-radiance", str(d / "v.txt")]) == 1
-    assert "give a .npy file name" in capsys.readouterr().err
+    assert "--vertex-radiance" in (err := capsys.readouterr().err) and "end in .npy" in err
     assert not (d / "y.png").exists()

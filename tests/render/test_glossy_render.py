@@ -155,3 +155,21 @@ def test_mixed_scene_diffuse_part_is_the_gouraud_image(spp, rng):
     assert only_diffuse.sum() > 20 and glossy_px.sum() > 20
     np.testing.assert_allclose(img[only_diffuse], ref[only_diffuse], rtol=1e-6, atol=1e-7)
     assert not np.allclose(img[glossy_px], ref[glossy_px], rtol=0.05)
+
+
+def test_banded_glossy_render_is_the_whole_frame(rng):
+    """Glossy pixels folded band by band give the untiled frame bit for bit."""
+    from types import SimpleNamespace
+
+    from prt.render import tiles
+
+    P, F = unit_sphere(3)
+    cam = Camera(origin=(0.2, 0.5, 3.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0),
+                 vfov=40.0, width=30, height=27)
+    data = SimpleNamespace(positions=P, faces=F, coeffs=unshadowed(P, 4, 12.0),
+                           albedo=np.full((len(P), 3), 0.3, np.float32), normals=P,
+                           twins=None, kind="glossy", order=4)
+    light = sky_coefficients(4)
+    whole = Renderer.from_transfer(data, cam, spp=4).frame(light)
+    banded, _, _ = tiles.render(data, cam, light, spp=4, rows=4)
+    np.testing.assert_array_equal(banded, whole)

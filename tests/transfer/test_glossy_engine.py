@@ -126,3 +126,31 @@ def test_a_sharp_exponent_warns_with_the_order_that_holds_it(caplog):
         transfer.compute(glossy_mesh(exponent=1.0), TransferSettings(order=3,
                                                                      mode="unshadowed"))
     assert not caplog.records
+
+
+@pytest.mark.parametrize(("member", "damage"), [
+    ("vis", lambda a: np.where(np.arange(a.size).reshape(a.shape) == 3, np.nan, a)),
+    ("hface", lambda a: a + 10 ** 6),
+    ("hptr", lambda a: a[::-1].copy()),
+    ("hdir", lambda a: a[:-1]),
+])
+def test_a_damaged_glossy_chunk_is_recomputed(member, damage, tmp_path):
+    mesh = glossy_mesh()
+    st = TransferSettings(order=3, mode="interreflected", samples=32, seed=2, bounces=1)
+    want = transfer.compute(mesh, st, chunk_rays=2048).coeffs
+    ck = tmp_path / "ck"
+    with pytest.raises(KeyboardInterrupt):
+        transfer.compute(mesh, st, checkpoint=ck, chunk_rays=2048,
+                         progress=interrupt_after(4))
+    hurt = 0
+    for f in sorted(ck.glob("chunk_*.npz")):
+        with np.load(f) as z:
+            members = {k: z[k] for k in z.files}
+        if member in members and members[member].size > 1:
+            members[member] = damage(members[member])
+            np.savez(f, **members)
+            hurt += 1
+    assert hurt
+    got = transfer.compute(mesh, st, checkpoint=ck, resume=True, chunk_rays=2048).coeffs
+    np.testing.assert_array_equal(got.matrix, want.matrix)
+    np.testing.assert_array_equal(got.vector, want.vector)
