@@ -14,7 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import trimesh
-from support import gauss_sphere
+from support import gauss_sphere, poly_sky
 from support.reference_tracer import ReferenceTracer
 
 from prt import sh
@@ -29,11 +29,7 @@ RHO_SPHERE = np.array([0.9, 0.5, 0.2])
 RHO_GROUND = np.array([0.3, 0.8, 0.6])
 
 
-def sky(d):
-    """A bright-zenith, coloured, strictly positive degree-2 environment (N, 3)."""
-    x, y, z = d[:, 0], d[:, 1], d[:, 2]
-    base = 1.0 + 0.7 * y + 0.25 * x * z - 0.2 * (x * x - z * z)
-    return np.stack([base, base * 0.9 + 0.1 * x, 1.1 * base - 0.1 * z], axis=1)
+sky = poly_sky  # bright zenith, coloured, positive, band-limited to order 3
 
 
 @pytest.fixture(scope="module")

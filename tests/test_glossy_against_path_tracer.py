@@ -17,11 +17,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import trimesh
+from support import gauss_sphere, poly_sky
 from support.reference_tracer import ReferenceTracer
 
 from prt.geometry import mesh as meshmod
 from prt.geometry import normals
 from prt.settings import TransferSettings
+from prt.sh.basis import evaluate
 from prt.shading.shade import shade
 from prt.transfer.compute import compute
 
@@ -35,17 +37,10 @@ PRT_SAMPLES = 4096
 REF_SAMPLES = 24000
 
 
-def sky(d):
-    """A bright-zenith, coloured, strictly positive degree-2 environment (N, 3)."""
-    x, y, z = d[:, 0], d[:, 1], d[:, 2]
-    base = 1.0 + 0.7 * y + 0.25 * x * z - 0.2 * (x * x - z * z)
-    return np.stack([base, base * 0.9 + 0.1 * x, 1.1 * base - 0.1 * z], axis=1)
+sky = poly_sky  # bright zenith, coloured, positive, band-limited to order 3
 
 
 def sky_coefficients(order):
-    from support import gauss_sphere
-
-    from prt.sh.basis import evaluate
 
     d, w = gauss_sphere(64, 128)
     return evaluate(d, order).T @ (sky(d) * w[:, None])

@@ -23,11 +23,12 @@ Stages (issue 7):
 * ``relight`` — frames/s of a 512x512 frame of the bunny at order 5 (shade + interpolate at
   the visibility buffer, ``prt.render.renderer.Renderer.frame``), with and without PNG
   encoding; baseline: the shade alone.
-* ``glossy`` — the glossy bunny (every vertex a Phong vertex, order 5): the shadowed and
-  interreflected glossy precompute in rays/s against raw embreex on its own (uniform)
-  rays; the memory of its matrices; a 512x512 relit frame (per-pixel glossy shading) in
-  frames/s against the bandwidth bound of reading the matrices and the per-pixel weights
-  once (paired streaming reads), and its two kernels alone against their own reads.
+* ``glossy`` — the full-resolution bunny with every vertex a Phong vertex, order 5: the
+  shadowed and interreflected glossy precompute in rays/s against raw embreex on its own
+  (uniform) rays, and the memory of its matrices; then a 512x512 relit frame of the
+  shipped ``scenes/bunny_glossy.toml`` (per-pixel glossy shading) in frames/s against
+  the bandwidth bound of reading its matrices and per-pixel weights once (paired
+  streaming reads), and its two kernels alone against their own reads.
 
 How it measures: every figure is the median of ``--repeat`` runs after one warm-up call.
 The warm-up call of each numba-compiled function includes its compilation (or the load of
@@ -430,7 +431,6 @@ def bench_glossy(rep, quick, repeat):
 
     import numba
 
-    from prt.geometry import camera
     from prt.geometry.raycast import default_threads
     from prt.render.renderer import Renderer
     from prt.settings import TransferSettings
@@ -462,28 +462,38 @@ def bench_glossy(rep, quick, repeat):
         rep.add("glossy", f"{mode} matrices ({M.shape[0]} x {'x'.join(map(str, M.shape[1:]))}"
                 f" float32)", M.nbytes / 2 ** 20, "MiB", higher_is_better=False,
                 bytes_per_vertex=M.nbytes // M.shape[0])
+    # A relit frame of the shipped glossy bunny scene (its camera, 512x512): the frame's
+    # cost depends on the sizes, not on the values, so 16 samples are enough here.
+    from prt.io import scene as scenemod
+
     size = 256 if quick else 512
-    p = bunny.positions
-    centre = (p.min(0) + p.max(0)) / 2
-    extent = float(np.linalg.norm(p.max(0) - p.min(0)))
-    cam = camera.Camera(tuple(centre + [0.0, 0.25 * extent, 1.6 * extent]), tuple(centre),
-                        vfov=35.0, width=size, height=size)
-    T = prepare(results["interreflected"].coeffs)
-    smed, _, _ = timed(lambda: Renderer(cam, p, bunny.faces, T, bunny.albedo, spp=4,
-                                        normals=bunny.normals), 1)
-    r = Renderer(cam, p, bunny.faces, T, bunny.albedo, spp=4, normals=bunny.normals)
+    sc = scenemod.load(ROOT / "scenes" / "bunny_glossy.toml")
+    mesh = sc.build()
+    res = compute(mesh, sc.transfer.override(samples=16), threads=threads)
+    cam = sc.camera.resized(size, size)
+    T = prepare(res.coeffs)
+
+    def renderer():
+        return Renderer(cam, mesh.positions, mesh.faces, T, mesh.albedo, spp=4,
+                        twins=mesh.twins, normals=mesh.normals)
+
+    smed, _, _ = timed(renderer, 1)
+    r = renderer()
     light = np.random.default_rng(3).normal(size=(25, 3)) * 0.3
     light[0] = 3.0
     buf = np.empty((size, size, 3), np.float32)
     stream = _StreamRead(numba.get_num_threads())
     mwords, pwords = _words(T.data.matrix), _words(r._pixels._eG)
-    case = f"{size}x{size}, {path.name} V={V}, order 5, 4 spp, glossy_channel"
+    G = T.data.matrix.shape[0]
+    case = (f"{size}x{size}, bunny_glossy.toml V={len(mesh.positions)} (G={G} glossy), "
+            f"order 5, 4 spp")
     bmed, med, first, runs, ratio = paired(
         lambda: (stream(mwords), stream(pwords)), lambda: r.frame(light, out=buf), repeat)
     rep.add("glossy", f"relit frame, {case}", 1 / med, "frames/s", 1 / bmed,
             "reading matrices + pixel weights once (paired)", med, first, runs,
             ms_per_frame=med * 1e3, pair_ratio=ratio,
-            bytes=int(T.data.matrix.nbytes + r._pixels.nbytes))
+            bytes=int(T.data.matrix.nbytes + r._pixels.nbytes),
+            matrix_bytes=int(T.data.matrix.nbytes), pixel_bytes=int(r._pixels.nbytes))
     kind = T.kind
     LT = kind.transferred(T.data, light)
     for what, fn, words in (

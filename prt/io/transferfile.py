@@ -142,6 +142,8 @@ def _check(d, where):
     try:
         bad = None if kind.check(d.coeffs) == (V, C) else ""
     except PrtError as exc:
+        if not isinstance(d.coeffs, np.ndarray):  # a structured kind says what is wrong
+            raise PrtError(f"{where}: {exc}") from None
         bad = f": {exc}"
     if bad is not None:
         problems.append(f"coeffs {np.shape(d.coeffs)} (expected {want} for order {d.order}, "

@@ -21,7 +21,7 @@ path (:mod:`prt.render.vbuffer`, their radiance) and the two images add.
 import numpy as np
 from numba import prange
 
-from prt._jit import jit, pjit
+from prt._jit import jit, pjit_reassoc
 from prt.kinds.glossy import brdf_coefficients
 
 #: Camera samples whose BRDF coefficients are computed at once (bounds the temporary
@@ -81,31 +81,29 @@ def _fold_pairs(ptr, verts, weights, coef, eptr, erow, eG):
 _PIXELS = 256
 
 
-@pjit
+@pjit_reassoc
 def _frame_kernel(pix, eptr, erow, eG, LT, out):
     """out[pix[p]] += sum over the pixel's pairs e of <LT[erow[e]], eG[e]> per channel.
 
-    The (C, 3) rows are multiplied element by element into one accumulator per pixel (a
-    contiguous multiply-add that vectorises) and reduced once per pixel, not per pair."""
+    Three float32 dot products of length C per pair over the flat (C, 3) rows; the sums
+    may be reassociated (the one kernel compiled so: it vectorises, 2x faster) and are
+    float32 (~1e-6 relative over a pixel's few pairs)."""
     K = LT.shape[1] * 3
-    LTf = LT.reshape(LT.shape[0], K)  # flat rows: one contiguous loop per pair
+    LTf = LT.reshape(LT.shape[0], K)
     eGf = eG.reshape(eG.shape[0], K)
     n_blocks = (pix.shape[0] + _PIXELS - 1) // _PIXELS
     for blk in prange(n_blocks):
-        acc = np.empty(K)  # one allocation per block of pixels
         for p in range(blk * _PIXELS, min(pix.shape[0], (blk + 1) * _PIXELS)):
-            acc[:] = 0.0
+            r = np.float32(0.0)
+            g = np.float32(0.0)
+            b = np.float32(0.0)
             for e in range(eptr[p], eptr[p + 1]):
-                v = erow[e]
-                for k in range(K):
-                    acc[k] += LTf[v, k] * eGf[e, k]
-            r = 0.0
-            g = 0.0
-            b = 0.0
-            for i in range(K // 3):
-                r += acc[3 * i]
-                g += acc[3 * i + 1]
-                b += acc[3 * i + 2]
+                lt = LTf[erow[e]]
+                ge = eGf[e]
+                for i in range(K // 3):
+                    r += lt[3 * i] * ge[3 * i]
+                    g += lt[3 * i + 1] * ge[3 * i + 1]
+                    b += lt[3 * i + 2] * ge[3 * i + 2]
             k = pix[p]
             out[k, 0] += r
             out[k, 1] += g

@@ -35,7 +35,7 @@ from prt.render.vbuffer import DEFAULT_SPP, VisibilityBuffer
 from prt.sh.basis import evaluate
 from prt.sh.layout import order_of
 from prt.sh.rotation import rotation_matrix
-from prt.shading.shade import prepare, shade
+from prt.shading.shade import PackedTransfer, prepare, shade
 
 __all__ = ["Renderer", "fit_order"]
 
@@ -90,7 +90,8 @@ class Renderer:
 
     def __init__(self, camera, positions, faces, coeffs, albedo, spp=DEFAULT_SPP, scene=None,
                  twins=None, kind=None, normals=None):
-        if not isinstance(getattr(coeffs, "kind", None), str):  # a bare array
+        if not isinstance(coeffs, PackedTransfer) and not isinstance(
+                getattr(coeffs, "kind", None), str):  # a bare array
             coeffs = np.asarray(coeffs)
             if coeffs.dtype not in (np.float32, np.float16):
                 coeffs = coeffs.astype(np.float32)

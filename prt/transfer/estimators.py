@@ -22,7 +22,7 @@ import numpy as np
 from prt._jit import jit
 from prt.geometry.raycast import RayScene
 from prt.transfer import glossy as glossy_kernels
-from prt.transfer.glossy import hit_weights
+from prt.transfer.hits import gathering_hit
 from prt.transfer.sampler import sampler
 
 _SCENES = {}  # geometry hash -> RayScene, per process
@@ -134,13 +134,7 @@ def _hit_rows_kernel(prim, u, v, D, faces, fnormal, twin, wts, slot, indptr, col
         start = nnz
         for k in range(S):
             r = b * S + k
-            p = np.int64(prim[r])
-            if p < 0:
-                continue
-            facing = (D[r, 0] * fnormal[p, 0] + D[r, 1] * fnormal[p, 1]
-                      + D[r, 2] * fnormal[p, 2])
-            # the back of a single-sided face reflects nothing (p < 0), still blocks
-            p, b0, bu, bv = hit_weights(p, facing, u[r], v[r], twin, wts[r])
+            p, b0, bu, bv = gathering_hit(prim, u, v, D, fnormal, twin, r, wts[r])
             if p < 0:
                 continue
             for q in range(3):

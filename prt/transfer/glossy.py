@@ -34,9 +34,10 @@ import numpy as np
 from numba import prange
 
 from prt._jit import jit, pjit
-from prt.geometry.twins import hit_side
 from prt.sh import gaunt, zonal
 from prt.sh.basis import eval_into
+from prt.transfer.hits import gathering_hit
+from prt.transfer.sampler import frame_dir, minority_blocked, zonal_into
 
 
 def lower_hemisphere(order):
@@ -55,38 +56,27 @@ def _project_kernel(free, ubase, J, R, normals, rows, lam, low, order, big, scal
     y = np.empty(K)
     for g in range(rows.shape[0]):
         b = rows[g]
-        n_blocked = 0
-        for k in range(S):
-            if not free[b * S + k]:
-                n_blocked += 1
-        use_blocked = 2 * n_blocked <= S
+        use_blocked = minority_blocked(free, b, S)
         sign = -scale if use_blocked else scale
         for i in range(K):
             vis[g, i] = 0.0
         eval_into(normals[b, 0], normals[b, 1], normals[b, 2], big, y)
         if use_blocked:
             vis[g, 0] = math.sqrt(4.0 * math.pi)
-            for l in range(order):
-                for i in range(l * l, (l + 1) * (l + 1)):
-                    T[g, i] = lam[l] * y[i]
+            zonal_into(lam, y, order, T[g])
         else:
-            for l in range(big):
-                for i in range(l * l, (l + 1) * (l + 1)):
-                    vis[g, i] = low[l] * y[i]
+            zonal_into(low, y, big, vis[g])
             for i in range(C):
                 T[g, i] = 0.0
         j = J[b]
         for k in range(S):
             if free[b * S + k] == use_blocked:
                 continue
-            lx, ly, lz = ubase[j, k, 0], ubase[j, k, 1], ubase[j, k, 2]
-            x = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
-            yy = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
-            z = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+            x, yy, z = frame_dir(R, b, ubase, j, k)
             eval_into(x, yy, z, big, y)
             for i in range(K):
                 vis[g, i] += sign * y[i]
-            wc = sign * lz  # lz = cos(theta) in the vertex frame
+            wc = sign * ubase[j, k, 2]  # cos(theta) in the vertex frame
             for i in range(C):
                 T[g, i] += wc * y[i]
 
@@ -117,25 +107,6 @@ def ray_weights(glossy, J, smp):
 
 
 @jit
-def hit_weights(p, facing, u, v, twin, mult):
-    """The gathering face and barycentric weights (p, w0, w1, w2) of one hit, scaled to
-    sum to ``mult`` (p < 0: the hit gathers nothing, the back of a single-sided face).
-
-    float32 barycentrics can stray ~1e-7 outside the triangle: clamp and renormalise so
-    the weights stay a convex combination (energy bound); the back of a face gathers
-    from its twin (u, v swapped for the reversed winding)."""
-    bu = max(np.float64(u), 0.0)
-    bv = max(np.float64(v), 0.0)
-    b0 = max(1.0 - bu - bv, 0.0)
-    scale = mult / (b0 + bu + bv)
-    b0 *= scale
-    bu *= scale
-    bv *= scale
-    p, bu, bv = hit_side(p, facing, bu, bv, twin)
-    return p, b0, bu, bv
-
-
-@jit
 def _hits_kernel(prim, u, v, D, fnormal, twin, rows, S, ptr, face, bary, dirs):
     """The gathering hits of the glossy vertices ``rows`` (CSR: ptr (G_b + 1,), face
     (n,) int32, bary (n, 3) float32 summing to 1, dirs (n, 3) float32). Returns n."""
@@ -145,12 +116,7 @@ def _hits_kernel(prim, u, v, D, fnormal, twin, rows, S, ptr, face, bary, dirs):
         b = rows[g]
         for k in range(S):
             r = b * S + k
-            p = np.int64(prim[r])
-            if p < 0:
-                continue
-            facing = (D[r, 0] * fnormal[p, 0] + D[r, 1] * fnormal[p, 1]
-                      + D[r, 2] * fnormal[p, 2])
-            p, w0, w1, w2 = hit_weights(p, facing, u[r], v[r], twin, 1.0)
+            p, w0, w1, w2 = gathering_hit(prim, u, v, D, fnormal, twin, r, 1.0)
             if p < 0:
                 continue
             face[n] = p

@@ -57,6 +57,36 @@ def _rays_kernel(P, N, eps, lo, hi, base, ubase, glossy, seed, O, D, R, J):
 
 
 @jit
+def minority_blocked(free, b, S):
+    """Whether at most half of vertex b's S rays are blocked: then its blocked rays are
+    the minority set to integrate (module docstring)."""
+    n_blocked = 0
+    for k in range(S):
+        if not free[b * S + k]:
+            n_blocked += 1
+    return 2 * n_blocked <= S
+
+
+@jit
+def frame_dir(R, b, base, j, k):
+    """Direction k of base set j turned into vertex b's frame R[b], in float64."""
+    lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
+    x = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
+    y = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
+    z = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+    return x, y, z
+
+
+@jit
+def zonal_into(lam, y, bands, out):
+    """out[i] = lam_l y[i] for the coefficients i of bands l < ``bands``: a zonal
+    function about the direction where ``y`` was evaluated."""
+    for l in range(bands):
+        for i in range(l * l, (l + 1) * (l + 1)):
+            out[i] = lam[l] * y[i]
+
+
+@jit
 def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
     """SH projection of each vertex's samples (B = out.shape[0] vertices, S each).
 
@@ -72,17 +102,11 @@ def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
     C = order * order
     y = np.empty(C)
     for b in range(out.shape[0]):
-        n_blocked = 0
-        for k in range(S):
-            if not free[b * S + k]:
-                n_blocked += 1
-        use_blocked = control and 2 * n_blocked <= S
+        use_blocked = control and minority_blocked(free, b, S)
         sign = -scale if use_blocked else scale
         if use_blocked:
             eval_into(normals[b, 0], normals[b, 1], normals[b, 2], order, y)
-            for l in range(order):
-                for i in range(l * l, (l + 1) * (l + 1)):
-                    out[b, i] = lam[l] * y[i]
+            zonal_into(lam, y, order, out[b])
         else:
             for i in range(C):
                 out[b, i] = 0.0
@@ -90,10 +114,7 @@ def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
         for k in range(S):
             if free[b * S + k] == use_blocked:
                 continue
-            lx, ly, lz = base[j, k, 0], base[j, k, 1], base[j, k, 2]
-            x = R[b, 0, 0] * lx + R[b, 0, 1] * ly + R[b, 0, 2] * lz
-            yy = R[b, 1, 0] * lx + R[b, 1, 1] * ly + R[b, 1, 2] * lz
-            z = R[b, 2, 0] * lx + R[b, 2, 1] * ly + R[b, 2, 2] * lz
+            x, yy, z = frame_dir(R, b, base, j, k)
             eval_into(x, yy, z, order, y)
             for i in range(C):
                 out[b, i] += sign * y[i]

@@ -124,6 +124,29 @@ def d(tmp_path_factory):
     }
     for name, m in bad_t.items():
         _npz(d / f"{name}.npz", m)
+    # --- glossy scenes and transfer files (the glossy kind's own members)
+    glossy = ('material = { type = "glossy", diffuse = [0.2, 0.2, 0.2], specular = '
+              '[0.5, 0.5, 0.5], exponent = 4 }\n')
+    _scene(d, "glossy.toml", obj=glossy)
+    assert main(["precompute", str(d / "glossy.toml"), "-o", str(d / "tg.npz"), "-q"]) == 0
+    for name, kw in {
+        "s_gtype": {"obj": 'material = { type = "velvet" }\n'},
+        "s_gexp": {"obj": glossy.replace("exponent = 4", "exponent = -4")},
+        "s_genergy": {"obj": glossy.replace("diffuse = [0.2", "diffuse = [0.8")},
+    }.items():
+        _scene(d, f"{name}.toml", **kw)
+    with np.load(d / "tg.npz") as z:
+        gm = {k: z[k] for k in z.files}
+    bad_g = {
+        "tg_nan": {**gm, "matrix": np.where(np.arange(gm["matrix"].size).reshape(
+            gm["matrix"].shape) == 7, np.nan, gm["matrix"]).astype(np.float32)},
+        "tg_shape": {**gm, "matrix": gm["matrix"][:, :2]},
+        "tg_rows": {**gm, "glossy_rows": gm["glossy_rows"] + 5},
+        "tg_missing": {k: v for k, v in gm.items() if k != "matrix"},
+        "tg_spec": {**gm, "specular": -gm["specular"]},
+    }
+    for name, m in bad_g.items():
+        _npz(d / f"{name}.npz", m)
     return d
 
 
@@ -184,6 +207,14 @@ CASES = [
       for n in ("empty", "trunc", "garbage", "pickle", "version", "nan", "shape", "faces",
                 "kind", "posinf", "missing", "mode")],
     ("transfer-missing", _with(R, swap={"{d}/t.npz": "{d}/none.npz"}), ["none.npz"]),
+    # glossy scenes and transfer files
+    *[(f"glossy-transfer-{n}", _with(R, swap={"{d}/t.npz": f"{{d}}/tg_{n}.npz",
+                                             "{d}/scene.toml": "{d}/glossy.toml"}),
+       [f"tg_{n}.npz"]) for n in ("nan", "shape", "rows", "missing", "spec")],
+    ("glossy-scene-diffuse-transfer", _with(R, swap={"{d}/scene.toml": "{d}/glossy.toml"}),
+     ["glossy materials", "t.npz"]),
+    *[(f"glossy-scene-{n}", _with(P, swap={"{d}/scene.toml": f"{{d}}/s_g{n}.toml"}),
+       [f"s_g{n}.toml", "material"]) for n in ("type", "exp", "energy")],
     ("relight-transfer-pickle", _with(RL, swap={"{d}/t.npz": "{d}/t_pickle.npz"}),
      ["t_pickle.npz"]),
     # precompute flags

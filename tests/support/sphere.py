@@ -35,3 +35,11 @@ def random_quat(rng):
 def quat_angle(a, b):
     """Rotation angle between unit quaternions a and b (q and -q are the same rotation)."""
     return 2.0 * math.acos(min(1.0, abs(float(np.dot(a, b)))))
+
+
+def poly_sky(d):
+    """A bright-zenith, coloured, strictly positive degree-2 environment (N, 3): exactly
+    band-limited to order 3, so PRT at order >= 3 shades it without truncation error."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    base = 1.0 + 0.7 * y + 0.25 * x * z - 0.2 * (x * x - z * z)
+    return np.stack([base, base * 0.9 + 0.1 * x, 1.1 * base - 0.1 * z], axis=1)
