@@ -140,6 +140,68 @@ def check_layout(layout, param="layout"):
     return layout
 
 
+# ---------------------------------------------------------------- refinement
+
+#: Default refinement tolerance: the largest change of transfer allowed across an edge,
+#: as a fraction of the brightest vertex's response (:meth:`prt.kinds.base.TransferKind.
+#: features`). The Monte Carlo noise of that measure (two seeds, shadowed, the shipped
+#: Cornell box and bunny) is 0.024-0.029 on the median edge and 0.064-0.071 at the 99th
+#: percentile with 256 rays per vertex, 0.008-0.010 and 0.022-0.025 with 1024: at the
+#: scenes' 1024 rays, 0.05 is twice the noise of nearly every edge, while the contact
+#: shadows and creases that refinement is for change by 0.2-1.
+DEFAULT_REFINE_TOLERANCE = 0.05
+
+#: Most vertices a refined mesh may have: face indices are stored as int32.
+MAX_VERTICES = 2**31 - 1
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Adaptive refinement (``[transfer] refine = { max_vertices = N, tolerance = t }``,
+    ``prt precompute --refine N[,t]``): split the edges across which the transfer changes
+    by more than ``tolerance`` until none does or the mesh has ``max_vertices``.
+
+    Raises ParamError naming ``refine``.
+    """
+
+    max_vertices: int
+    tolerance: float = DEFAULT_REFINE_TOLERANCE
+
+    def __post_init__(self):
+        for name, check in (("max_vertices", lambda v, p: positive_int(v, p, MAX_VERTICES)),
+                            ("tolerance", positive_float)):
+            try:
+                object.__setattr__(self, name, check(getattr(self, name), name))
+            except ParamError as exc:  # the parameter is refine, the detail names the field
+                raise ParamError("refine", str(exc)) from None
+
+    @classmethod
+    def of(cls, value, param="refine"):
+        """From a table ``{max_vertices = N, tolerance = t}``, the text ``"N[,t]"``, or a
+        Refinement (returned as is); ParamError naming ``param`` otherwise."""
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, str):
+            parts = [p.strip() for p in value.split(",")]
+            if len(parts) > 2 or not parts[0]:
+                raise ParamError(param, f"must be N or N,TOLERANCE, got {value!r}")
+            try:
+                n = int(parts[0])
+                t = float(parts[1]) if len(parts) == 2 else DEFAULT_REFINE_TOLERANCE
+            except ValueError:
+                raise ParamError(param, f"must be N or N,TOLERANCE, got {value!r}") from None
+            return cls(n, t)
+        if isinstance(value, dict):
+            extra = set(value) - {"max_vertices", "tolerance"}
+            if extra or "max_vertices" not in value:
+                raise ParamError(param, "must be a table { max_vertices = N, tolerance = t }"
+                                 f" (tolerance optional), got keys {sorted(value)}")
+            return cls(value["max_vertices"],
+                       value.get("tolerance", DEFAULT_REFINE_TOLERANCE))
+        raise ParamError(param, f"must be a table {{ max_vertices = N, tolerance = t }}, "
+                         f"got {value!r}")
+
+
 # ---------------------------------------------------------------- transfer settings
 
 
@@ -159,6 +221,9 @@ class TransferSettings:
         ``tolerance`` is set after validation: neither given means
         ``tolerance = DEFAULT_TOLERANCE`` (converged), both given is an error.
     seed : int in [0, 2**63)
+    refine : Refinement or None, adaptive refinement of the mesh (None: the mesh as
+        built); run by :func:`prt.transfer.refine.refine`, never by the per-vertex
+        engine :func:`prt.transfer.compute.compute`, which ignores it
 
     Raises
     ------
@@ -172,6 +237,7 @@ class TransferSettings:
     bounces: int | None = None
     tolerance: float | None = None
     seed: int = 0
+    refine: Refinement | None = None
 
     def __post_init__(self):
         def put(name, value):
@@ -188,6 +254,8 @@ class TransferSettings:
             tol = DEFAULT_TOLERANCE if self.tolerance is None else self.tolerance
             put("tolerance", positive_float(tol, "tolerance"))
         put("seed", check_seed(self.seed))
+        if self.refine is not None:
+            put("refine", Refinement.of(self.refine))
 
     @property
     def kind(self) -> str:
@@ -222,4 +290,7 @@ class TransferSettings:
         if self.mode == "interreflected":
             text += (f", {self.bounces} bounces" if self.bounces is not None
                      else f", tolerance {self.tolerance:g}")
+        if self.refine is not None:
+            text += (f", refined to {self.refine.max_vertices} vertices at most (edge "
+                     f"tolerance {self.refine.tolerance:g})")
         return text

@@ -17,10 +17,10 @@ from prt import atomic, lock
 from prt.cli.options import add_command, check_output
 from prt.io import scene as scenemod
 from prt.io import transferfile
-from prt.settings import MODES
+from prt.settings import DEFAULT_REFINE_TOLERANCE, MODES, Refinement
 from prt.transfer import footprint
-from prt.transfer.compute import compute
 from prt.transfer.executor import ThreadExecutor
+from prt.transfer.refine import check_refinable, refine
 from prt.transfer.store import discard_if_empty
 
 log = logging.getLogger("prt")
@@ -35,6 +35,7 @@ scene's [transfer] table.
 
 examples:
   prt precompute scenes/bunny.toml -o out/bunny.npz
+  prt precompute scenes/cornell.toml -o out/cornell.npz --refine 40000
   prt precompute scenes/cornell.toml -o out/cornell.npz --samples 512 --bounces 3
   prt precompute scenes/bunny.toml -o out/bunny.npz --resume
 """
@@ -52,6 +53,10 @@ def register(subparsers):
     g.add_argument("--tolerance", type=float,
                    help="bounce until a bounce adds less than this fraction")
     p.add_argument("--seed", type=int, help="sampling seed; scene default")
+    p.add_argument("--refine", metavar="N[,t]",
+                   help="refine the mesh where the transfer changes most, to at most N "
+                        "vertices, until no edge changes by more than t (default "
+                        f"{DEFAULT_REFINE_TOLERANCE:g}); scene default")
     p.add_argument("--threads", type=int, help="worker threads; all CPUs when omitted")
     p.add_argument("--float16", action="store_true", help="store coefficients as float16")
     p.add_argument("--resume", action="store_true",
@@ -70,7 +75,9 @@ def run(args):
     sc = scenemod.load(args.scene)
     # the flags override the scene's [transfer] table (a flag's ParamError names the flag)
     st = sc.transfer.override(order=args.order, mode=args.mode, samples=args.samples,
-                              bounces=args.bounces, tolerance=args.tolerance, seed=args.seed)
+                              bounces=args.bounces, tolerance=args.tolerance, seed=args.seed,
+                              refine=None if args.refine is None else
+                              Refinement.of(args.refine))
     executor = ThreadExecutor(args.threads)
     ckpt = checkpoint_folder(out)
     with atomic.new_folders(out.parent), lock.locked(out, "prt precompute"):
@@ -93,27 +100,38 @@ def _precompute(args, sc, st, executor, out, ckpt):
 
     mesh = sc.build()
     V = mesh.positions.shape[0]
-    footprint.check_precompute(V, mesh.faces.shape[0], st, executor.threads,
-                               int(mesh.glossy.sum()))
+    check_refinable(st, mesh)  # before any output: a budget below the mesh is a mistake
+    Vmax = V if st.refine is None else max(V, st.refine.max_vertices)
+    # a refined mesh has about two faces per vertex more, as a split of an edge makes
+    footprint.check_precompute(Vmax, mesh.faces.shape[0] + 2 * (Vmax - V), st,
+                               executor.threads, int(mesh.glossy.sum()))
     log.info("%s: %d vertices, %d faces; %s", sc.path, V, mesh.faces.shape[0], st.describe())
     total = 0 if st.mode == "unshadowed" else V * st.samples
     quiet = getattr(args, "quiet", False)
     bar = tqdm(total=total, unit=" rays", unit_scale=True, dynamic_ncols=True,
                disable=quiet or total == 0, desc="precompute", smoothing=0.1)
 
-    def write(res):  # before the checkpoint goes: a failed write keeps every chunk
+    def grew(k, before, after):  # a refinement round: its new vertices' rays join the bar
+        bar.total += (after - before) * (0 if st.mode == "unshadowed" else st.samples)
+        bar.refresh()
+        log.info("refinement round %d: %d -> %d vertices", k, before, after)
+
+    def write(refined, res):  # before the checkpoint goes: a failed write keeps every chunk
         bar.close()
         coeffs = res.coeffs.astype("float16") if args.float16 else res.coeffs
-        transferfile.save(out, transferfile.TransferData.from_result(mesh, res, sc.hash,
+        transferfile.save(out, transferfile.TransferData.from_result(refined, res, sc.hash,
                                                                      coeffs=coeffs))
 
     try:
-        res = compute(mesh, st, executor=executor, checkpoint=ckpt, resume=args.resume,
-                      progress=bar.update, finish=write)
+        done = refine(mesh, st, executor=executor, checkpoint=ckpt, resume=args.resume,
+                      progress=bar.update, on_round=grew, finish=write)
     finally:
         bar.close()
+    res, V = done.result, done.vertices_after
     rate = res.rays / res.seconds if res.seconds > 0 else 0.0
     if not quiet:
+        if st.refine is not None:
+            print(f"prt precompute: {done.summary()}")
         print(f"prt precompute: {V} vertices, {res.rays} rays, {res.seconds:.2f} s, "
               f"{rate / 1e6:.2f} M rays/s -> {out}")
     return 0

@@ -34,7 +34,7 @@ from prt.io.tomlcheck import Context, albedo_of, bool_of, check_keys, file_of, v
 _TOP = ("camera", "lighting", "transfer", "object", "ground")
 _CAMERA = ("origin", "target", "up", "vfov", "width", "height")
 _LIGHTING = ("envmap", "layout", "rotate")
-_TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed")
+_TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed", "refine")
 _OBJECT = ("name", "mesh", "albedo", "material", "double_sided", "crease_angle", "translate",
            "rotate", "scale", "matrix")
 _GROUND = ("center", "size", "resolution", "albedo", "material", "double_sided")

@@ -8,6 +8,8 @@ lighting coefficients L (C, 3); a *view-dependent* kind (a glossy transfer matri
 reads each vertex's unit direction toward the viewer, in the world frame.
 """
 
+import numpy as np
+
 
 class TransferKind:
     """One representation of transfer.
@@ -81,6 +83,27 @@ class TransferKind:
         """Per-pixel kinds: out (V, 3) the radiance of the view-independent vertices (0 at
         the others). Returns the number of non-finite results."""
         raise NotImplementedError
+
+    def features(self, coeffs):
+        """(V, K) float64 per-vertex feature vectors for adaptive refinement
+        (:mod:`prt.transfer.refine`): the Euclidean distance between two vertices'
+        features is how much their transfer differs, independently of any lighting, as a
+        fraction of the brightest vertex's response.
+
+        The default flattens each vertex's plain form and divides it by the largest
+        absolute first entry (the DC term) over the mesh. For vector transfer that is the
+        largest change of outgoing radiance, over every lighting whose SH coefficient
+        vector has the norm of a uniform sky, relative to the brightest vertex's radiance
+        under that sky (|dT . L| <= |dT| |L|, with equality for L along dT). A kind whose
+        plain form does not start with its DC term, or whose entries are not linear in
+        the radiance (a matrix kind weighting directions, a compressed kind), overrides
+        this: e.g. a glossy matrix kind returns its flattened (C x C) matrix divided by
+        its largest DC-to-DC entry, the Frobenius norm then bounding the change of exit
+        radiance for any unit lighting and view.
+        """
+        X = np.asarray(coeffs, np.float64).reshape(np.shape(coeffs)[0], -1)
+        dc = np.max(np.abs(X[:, 0]), initial=0.0)
+        return X / (dc if dc > 0 else 1.0)
 
     def to_members(self, coeffs) -> dict:
         """The transfer-file members (name -> array) of a plain array."""

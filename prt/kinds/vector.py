@@ -111,6 +111,12 @@ class VectorKind(TransferKind):
                                         out)
         return kernels.shade_plain(T, light, albedo, _nchunks(-(-n_vertices // BLOCK)), out)
 
+    def features(self, coeffs):
+        # per channel, the DC term is T[:, 0, c]: scale by the largest over all channels
+        X = np.asarray(coeffs, np.float64)
+        dc = np.max(np.abs(X[:, 0]), initial=0.0)
+        return X.reshape(X.shape[0], -1) / (dc if dc > 0 else 1.0)
+
     def to_members(self, coeffs):
         return {"coeffs": coeffs}
 

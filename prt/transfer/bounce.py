@@ -115,9 +115,53 @@ def bounce(T0, albedo, indptr, indices, data, bounces=None, tolerance=None):
     rho = np.ascontiguousarray(albedo, dtype=np.float64)
     total = np.empty((V, 3 * C))
     lit = np.empty((V, 3 * C), dtype=np.float32)
-    nxt = np.empty((V, 3 * C), dtype=np.float32)
-    peak = np.empty((V, 2, 3))
     _bounce_init_kernel(np.ascontiguousarray(T0), rho, total, lit)
+    done = _iterate(indptr, indices, data, total, lit, rho, bounces, tolerance)
+    return total.reshape(V, C, 3).astype(np.float32), done
+
+
+def bounce_given(T0, albedo, indptr, indices, data, known, bounces=None, tolerance=None):
+    """Sum of bounces at the last n vertices of a mesh whose first ``start`` vertices'
+    transfer is already known: (n, C, 3) float32 and the bounces applied.
+
+    T0 (n, C) float64 direct transfer of vertices start..start+n-1, albedo (V, 3) of all
+    V = start + n vertices, their bounce-operator rows (CSR: indptr (n+1,), indices in
+    0..V-1, data float32), ``known`` (start, C, 3) the (converged) transfer of vertices
+    0..start-1. Solves T = T0 + B (rho T) restricted to the new vertices with the known
+    ones held fixed: their gathered light is one sparse product, then the new-to-new
+    part of B is bounced as :func:`bounce` does (to ``tolerance``, or ``bounces`` times;
+    with a fixed count the light gathered from the known vertices already carries their
+    own bounces, so it is exact only for converged transfer, the default).
+    """
+    n, C = T0.shape
+    start = known.shape[0]
+    rho = np.ascontiguousarray(albedo, dtype=np.float64)
+    total = np.repeat(np.asarray(T0, np.float64)[:, :, None], 3, axis=2)
+    row = np.repeat(np.arange(n), np.diff(indptr))
+    old = indices < start
+    if bounces != 0 and np.any(old):
+        j = indices[old]
+        gathered = (data[old].astype(np.float64)[:, None, None] * rho[j][:, None, :]
+                    * np.asarray(known[j], np.float64))
+        np.add.at(total, row[old], gathered)
+    keep = ~old
+    sub_indptr = np.concatenate([[0], np.cumsum(np.bincount(row[keep], minlength=n))])
+    sub_indices = (indices[keep] - start).astype(np.int32)
+    sub_data = np.ascontiguousarray(data[keep])
+    rho_new = np.ascontiguousarray(rho[start:])
+    lit = (rho_new[:, None, :] * total).reshape(n, 3 * C).astype(np.float32)
+    total = np.ascontiguousarray(total.reshape(n, 3 * C))
+    done = _iterate(sub_indptr.astype(np.int64), sub_indices, sub_data, total, lit, rho_new,
+                    bounces, tolerance)
+    return total.reshape(n, C, 3).astype(np.float32), done
+
+
+def _iterate(indptr, indices, data, total, lit, rho, bounces, tolerance):
+    """Apply the operator to ``lit`` (V, 3C) float32 until converged or ``bounces``
+    times, accumulating into ``total`` (V, 3C) float64 in place; the bounces applied."""
+    V = total.shape[0]
+    nxt = np.empty_like(lit)
+    peak = np.empty((V, 2, 3))
     active = np.ones(3, dtype=np.bool_)
     done = np.zeros(3, dtype=np.int64)  # bounces applied per channel
     b = 0
@@ -138,4 +182,4 @@ def bounce(T0, albedo, indptr, indices, data, bounces=None, tolerance=None):
                 log.warning("interreflection did not reach tolerance %g in %d bounces "
                             "(channel %d)", tolerance, MAX_BOUNCES, c)
                 active[c] = False
-    return total.reshape(V, C, 3).astype(np.float32), int(done.max())
+    return int(done.max())

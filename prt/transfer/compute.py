@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from prt.errors import ParamError, PrtError
+from prt.kinds import registry
 from prt.kinds.glossy import GlossyTransfer
-from prt.settings import MAX_ORDER, TransferSettings
+from prt.settings import MAX_ORDER, TransferSettings, nonneg_int
 from prt.sh import gaunt, phong
 from prt.transfer import bounce as bouncer
 from prt.transfer import glossy as glossy_kernels
@@ -75,7 +76,8 @@ class TransferResult:
 
 
 def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None,
-            resume=False, progress=None, chunk_rays=None, finish=None):
+            resume=False, progress=None, chunk_rays=None, finish=None, start=0,
+            known=None):
     """Transfer vectors of every vertex of a scene mesh.
 
     Parameters
@@ -98,6 +100,11 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     finish : callable(TransferResult), optional, writes the result durably (e.g.
         :func:`prt.io.transferfile.save`); the checkpoint is removed only after it
         returns, so a failed final write (a full disk) loses no finished chunk
+    start : int, estimate only vertices start..V-1; the whole mesh still occludes and
+        reflects, and ``coeffs`` holds V - start vertices (adaptive refinement,
+        :mod:`prt.transfer.refine`, computes its new vertices so)
+    known : array, the plain transfer of vertices 0..start-1 (the mode's kind), which
+        the interreflected mode gathers light from; required there when start > 0
 
     Returns
     -------
@@ -105,9 +112,10 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     """
     settings = TransferSettings() if settings is None else settings
     arrays = mesh_arrays(mesh)
+    start = _start(start, known, arrays, settings)
     t0 = time.perf_counter()
     if settings.mode == "unshadowed":
-        T = unshadowed(arrays.normals, settings.order)
+        T = unshadowed(arrays.normals[start:], settings.order)
         coeffs = _with_matrices(mesh, arrays, settings, T.astype(np.float32), None, None)
         result = TransferResult(coeffs, settings, 0, 0, time.perf_counter() - t0)
         if finish is not None:
@@ -116,12 +124,12 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     if executor is not None and threads is not None:
         raise ParamError("threads", "and executor exclude each other: the executor has its own")
     executor = ThreadExecutor(threads) if executor is None else executor
-    plan = Plan.make(arrays, settings, chunk_rays)
+    plan = Plan.make(arrays, settings, chunk_rays, start)
     store = None if checkpoint is None else ChunkStore(checkpoint, plan.key, resume)
 
     t0 = time.perf_counter()
     V, C = arrays.positions.shape[0], settings.order ** 2
-    T0 = np.empty((V, C))
+    T0 = np.empty((V - start, C))
     parts = [None] * len(plan.bounds)
     todo = []
     for i, (lo, hi) in enumerate(plan.bounds):
@@ -132,7 +140,7 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
         if got is None:
             todo.append(i)  # missing, damaged or another job's: compute it
             continue
-        _collect(i, got, plan, T0, parts)
+        _collect(i, got, plan, T0, parts, start)
         if progress is not None:
             progress(plan.rays(i))
     for i, res in executor.run(ESTIMATORS[settings.mode], (plan.geometry, settings),
@@ -140,15 +148,21 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
         i = todo[i]
         if store is not None:
             store.save(i, *plan.bounds[i], res)
-        _collect(i, res, plan, T0, parts)
+        _collect(i, res, plan, T0, parts, start)
         if progress is not None:
             progress(plan.rays(i))
 
     if settings.mode == "interreflected":
         rows = [(p["indptr"], p["indices"], p["data"]) for p in parts]
-        indptr, indices, data = bouncer.assemble(rows, plan.bounds)
-        coeffs, applied = bouncer.bounce(T0, arrays.albedo, indptr, indices, data,
-                                         settings.bounces, settings.tolerance)
+        indptr, indices, data = bouncer.assemble(
+            rows, [(lo - start, hi - start) for lo, hi in plan.bounds])
+        if start:
+            coeffs, applied = bouncer.bounce_given(T0, arrays.albedo, indptr, indices, data,
+                                                   known, settings.bounces,
+                                                   settings.tolerance)
+        else:
+            coeffs, applied = bouncer.bounce(T0, arrays.albedo, indptr, indices, data,
+                                             settings.bounces, settings.tolerance)
     else:
         coeffs, applied = T0.astype(np.float32), 0
     coeffs = _with_matrices(mesh, arrays, settings, coeffs, parts, plan)
@@ -179,9 +193,24 @@ def _warn_sharp(mesh, g, order):
                     need if need is not None else f"above {MAX_ORDER}")
 
 
-def _collect(i, res, plan, T0, parts):
+def _start(start, known, arrays, settings):
+    """Validate ``start`` (0 <= start < V) and, for interreflection, ``known``."""
+    V = arrays.positions.shape[0]
+    start = nonneg_int(start, "start", V - 1)
+    if start and np.any(arrays.glossy):
+        raise PrtError("transfer of a vertex subset (start > 0) is not available for "
+                       "meshes with glossy vertices yet")
+    if start and settings.mode == "interreflected":
+        want = registry.get(settings.kind).plain_shape(start, settings.order ** 2)
+        if known is None or np.shape(known) != want:
+            raise ParamError("known", f"must be the {want} transfer of the first {start} "
+                             f"vertices, got {None if known is None else np.shape(known)}")
+    return start
+
+
+def _collect(i, res, plan, T0, parts, start=0):
     lo, hi = plan.bounds[i]
-    T0[lo:hi] = res["T"]
+    T0[lo - start:hi - start] = res["T"]
     parts[i] = {k: v for k, v in res.items() if k != "T"}
 
 

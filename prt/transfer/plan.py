@@ -189,15 +189,18 @@ class Plan:
     key: dict
 
     @classmethod
-    def make(cls, arrays: MeshArrays, settings, chunk_rays=None):
+    def make(cls, arrays: MeshArrays, settings, chunk_rays=None, start=0):
+        """The plan estimating vertices start..V-1 (all by default) of ``arrays``."""
         V = arrays.positions.shape[0]
-        per = chunk_vertices(V, settings.samples, chunk_rays)
+        per = chunk_vertices(V - start, settings.samples, chunk_rays)
         geometry = Geometry.of(arrays)
         key = {"prt_version": prt.__version__, "mesh": geometry.key,
                "order": settings.order, "mode": settings.mode, "samples": settings.samples,
                "seed": settings.seed, "chunk": per, "n_sets": N_BASE_SETS,
                "origins": ORIGINS_VERSION}
-        bounds = [(lo, min(V, lo + per)) for lo in range(0, V, per)]
+        if start:
+            key["start"] = start
+        bounds = [(lo, min(V, lo + per)) for lo in range(start, V, per)]
         return cls(geometry, settings, bounds, key)
 
     def rays(self, i):

@@ -112,7 +112,7 @@ def test_resume_after_interruption_gives_the_same_bytes(scene_file, tmp_path, ca
 
 
 def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeypatch, capsys):
-    from prt.cli import precompute as cli_precompute
+    from prt.transfer import refine as refinement  # the CLI computes through refine
 
     real = transfer.compute
 
@@ -120,7 +120,7 @@ def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeyp
         k["progress"] = interrupt_after(1)
         return real(*a, **k)
 
-    monkeypatch.setattr(cli_precompute, "compute", interrupted)
+    monkeypatch.setattr(refinement, "compute", interrupted)
     out = tmp_path / "t.npz"
     assert main(["precompute", str(scene_file), "-o", str(out)]) == 130
     err = capsys.readouterr().err
@@ -139,6 +139,11 @@ def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeyp
     (("translate = [0.0, 1.0, 0.0]", "scale = [1.0, 0.0, 1.0]"), [], "non-zero"),
     (("translate = [0.0, 1.0, 0.0]",
       "matrix = [[1,0,0,0],[0,1,0,0],[0,2,0,0],[0,0,0,1]]"), [], "not invertible"),
+    (None, ["--refine", "many"], "--refine must be N or N,TOLERANCE, got 'many'"),
+    (None, ["--refine", "20000,0"], "--refine tolerance must be a positive number, got 0"),
+    (None, ["--refine", "100"], "--refine max_vertices 100 must exceed the mesh's"),
+    (("seed = 3", "seed = 3\nrefine = { max_vertices = -1 }"), [],
+     r"scene\.toml:\d+: \[transfer\] refine max_vertices must be"),
 ])
 def test_bad_input_is_one_line_exit_1(scene_file, tmp_path, capsys, edit, args, match):
     (tmp_path / "corrupt.obj").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
@@ -207,3 +212,32 @@ def test_real_interruption_then_resume(tmp_path, sig):
     fresh = tmp_path / "fresh.npz"
     subprocess.run(cmd[:-3] + ["-o", str(fresh), "-q"], check=True)
     assert out.read_bytes() == fresh.read_bytes()
+
+
+def test_refine_writes_the_refined_mesh_and_a_summary(scene_file, tmp_path, capsys):
+    """--refine N[,t]: the file holds the refined mesh with its transfer (what the
+    library computes), the summary line says vertices before and after, rounds and the
+    largest remaining edge change, and the file renders as any other."""
+    from prt.geometry.camera import Camera
+    from prt.render.renderer import Renderer
+    from prt.transfer.refine import refine
+
+    out = tmp_path / "r.npz"
+    sc = scenemod.load(scene_file)
+    V0 = sc.build().positions.shape[0]
+    assert main(["precompute", str(scene_file), "-o", str(out), "--refine",
+                 f"{V0 + 3000},0.1"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    d = transferfile.load(out, scene_hash=sc.hash)
+    V = d.positions.shape[0]
+    assert V0 < V <= V0 + 3000
+    assert lines[-2].startswith(f"prt precompute: refined {V0} -> {V} vertices in ")
+    assert "largest remaining edge change" in lines[-2] and "(tolerance 0.1)" in lines[-2]
+    assert lines[-1].startswith(f"prt precompute: {V} vertices, ")
+    want = refine(sc.build(), sc.transfer.override(refine=f"{V0 + 3000},0.1"))
+    assert d.coeffs.tobytes() == want.result.coeffs.tobytes()
+    assert d.faces.tolist() == want.mesh.faces.tolist()
+    assert not checkpoint_folder(out).exists()
+    cam = Camera(origin=(0.0, 2.0, 4.0), target=(0.0, 0.5, 0.0), width=32, height=24)
+    img = Renderer.from_transfer(d, cam, spp=1).frame(np.eye(9, 3))
+    assert np.all(np.isfinite(img)) and img.max() > 0

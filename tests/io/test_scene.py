@@ -12,7 +12,7 @@ from prt.errors import PrtError
 from prt.geometry import rotation
 from prt.geometry.camera import Camera
 from prt.io import scene
-from prt.settings import TransferSettings
+from prt.settings import DEFAULT_REFINE_TOLERANCE, Refinement, TransferSettings
 
 BASE = """\
 [camera]
@@ -172,6 +172,12 @@ def test_hash_covers_scene_and_mesh_bytes(folder):
     (("rotate = { axis", "rotate = { axes"), "unknown rotation key 'axes'"),
     (("seed = 7", "seed = 7\nseed = 8"), "TOML syntax error.*line"),
     (("double_sided = true", "double_sided = 1"), "double_sided must be true or false"),
+    (("seed = 7", "seed = 7\nrefine = { max_vertices = 0 }"),
+     r"s\.toml:18: \[transfer\] refine max_vertices must be an integer in 1\.\."),
+    (("seed = 7", "seed = 7\nrefine = { max_vertices = 10, tol = 0.1 }"),
+     r"\[transfer\] refine must be a table \{ max_vertices = N, tolerance = t \}"),
+    (("seed = 7", "seed = 7\nrefine = { max_vertices = 10, tolerance = -1 }"),
+     r"\[transfer\] refine tolerance must be a positive number, got -1"),
 ])
 def test_bad_scenes_name_file_key_and_line(folder, edit, match):
     text = BASE.format(extra="").replace(*edit, 1)
@@ -179,6 +185,16 @@ def test_bad_scenes_name_file_key_and_line(folder, edit, match):
     with pytest.raises(PrtError, match=match) as info:
         scene.load(write(folder, text))
     assert "\n" not in str(info.value) and "s.toml" in str(info.value)
+
+
+def test_the_refine_table(folder):
+    text = BASE.format(extra="").replace("seed = 7", "seed = 7\nrefine = { max_vertices = "
+                                         "5000, tolerance = 0.02 }")
+    st = scene.load(write(folder, text)).transfer
+    assert st.refine == Refinement(5000, 0.02)
+    text = BASE.format(extra="").replace("seed = 7", "seed = 7\nrefine = { max_vertices = 90 }")
+    assert scene.load(write(folder, text)).transfer.refine == Refinement(90, DEFAULT_REFINE_TOLERANCE)
+    assert scene.load(write(folder, BASE.format(extra=""))).transfer.refine is None
 
 
 def test_non_invertible_matrix(folder):

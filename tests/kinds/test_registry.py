@@ -136,3 +136,29 @@ def test_a_view_dependent_kind_gets_the_view_and_the_renderer_supplies_it(rng):
                                    rtol=1e-12)
     finally:
         registry._KINDS.pop("test-facing")
+
+
+def test_features_are_the_plain_form_over_the_largest_dc_term(rng):
+    """The refinement measure's input (prt.transfer.refine): |f_a - f_b| is the change of
+    transfer relative to the brightest vertex's DC response, for the built-in kinds and,
+    by the default, for any kind whose plain form starts with its DC term."""
+    T = rng.standard_normal((6, 9)).astype(np.float32)
+    T[2, 0] = -5.0  # the largest |DC|
+    f = registry.get("scalar").features(T)
+    np.testing.assert_allclose(f, T.astype(np.float64) / 5.0)
+    C3 = rng.standard_normal((6, 9, 3)).astype(np.float32)
+    C3[4, 0, 2] = 7.0
+    g = registry.get("channel").features(C3)
+    assert g.shape == (6, 27)
+    np.testing.assert_allclose(g, C3.reshape(6, 27).astype(np.float64) / 7.0)
+    assert np.abs(g).max() >= 1.0  # not divided by each vertex's own DC
+
+    class Matrix(TransferKind):  # a (V, C, C) kind using the default
+        pass
+
+    M = rng.standard_normal((5, 4, 4))
+    M[1, 0, 0] = 3.0
+    M[:, 0, 0] = np.clip(M[:, 0, 0], -3.0, 3.0)
+    np.testing.assert_allclose(Matrix().features(M), M.reshape(5, 16) / 3.0)
+    zero = registry.get("scalar").features(np.zeros((3, 4), np.float32))
+    assert np.all(zero == 0.0)  # no division by zero for a black mesh
