@@ -217,7 +217,7 @@ def refine(mesh, settings, *, executor=None, threads=None, checkpoint=None, resu
         refined, _ = surgery.split_edges(mesh, pick[geo])
         grown = {}
 
-        def keep(sub, k=k, refined=refined, coeffs=coeffs, bounces=bounces):
+        def keep(sub, k=k, refined=refined, coeffs=coeffs, bounces=bounces, grown=grown):
             grown["coeffs"] = np.concatenate([coeffs, sub.coeffs.astype(coeffs.dtype)])
             grown["bounces"] = max(bounces, sub.bounces)
             _save(rounds, k + 1, key, refined, grown["coeffs"], grown["bounces"],

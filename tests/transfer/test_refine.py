@@ -212,3 +212,28 @@ def test_choose_takes_the_largest_changes_first_within_the_budget():
     assert refinement.choose(change, cost, 0.2, 100).tolist() == [True, True, False, True,
                                                                    True]
     assert not refinement.choose(change, cost, 1.0, 100).any()
+
+
+def test_glossy_meshes_are_refused_with_a_clear_error(plane_and_occluder):
+    from prt.errors import PrtError
+
+    m = plane_and_occluder
+    glossy = scene_mesh([(m.positions, m.faces, (0.5, 0.5, 0.5), False)])
+    glossy.glossy = np.ones(len(m.positions), bool)
+    with pytest.raises(PrtError, match="glossy objects cannot be refined yet"):
+        refinement.refine(glossy, _settings())
+
+
+def test_split_edges_carries_the_material_of_glossy_vertices():
+    from prt.geometry import refine as surgery
+
+    gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [1.0, 1.0], 2)
+    m = scene_mesh([(gv, gf, (0.5, 0.5, 0.5), False)])
+    m.glossy = np.ones(len(gv), bool)
+    m.specular = np.linspace(0, 1, 3 * len(gv)).reshape(-1, 3).astype(np.float32)
+    m.exponent = np.full(len(gv), 40.0, np.float32)
+    edges, _, _ = surgery.mesh_edges(m.positions, m.faces)
+    r, parents = surgery.split_edges(m, np.ones(len(edges), bool))
+    assert r.glossy.all() and np.all(r.exponent == 40.0)
+    np.testing.assert_allclose(r.specular[len(gv):], m.specular[parents].mean(axis=1),
+                               rtol=1e-6)
