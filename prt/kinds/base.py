@@ -105,6 +105,11 @@ class TransferKind:
         dc = np.max(np.abs(X[:, 0]), initial=0.0)
         return X / (dc if dc > 0 else 1.0)
 
+    def concat(self, first, then):
+        """The plain transfer of vertices 0..V1-1 (``first``) followed by V1..V1+V2-1
+        (``then``), in ``first``'s storage type (adaptive refinement grows meshes so)."""
+        return np.concatenate([first, np.asarray(then).astype(first.dtype)])
+
     def to_members(self, coeffs) -> dict:
         """The transfer-file members (name -> array) of a plain array."""
         raise NotImplementedError

@@ -277,6 +277,34 @@ class GlossyKind(TransferKind):
             bad += int(np.count_nonzero(~np.isfinite(out[g]).all(axis=1)))
         return bad
 
+    def features(self, coeffs):
+        """The vector part's features (every vertex), then for glossy vertices the
+        flattened matrices over their largest DC-to-DC entry (the Frobenius norm of a
+        difference bounds the change of transferred radiance for any unit lighting),
+        zeros for diffuse ones: an edge joins two vertices of one object, so it compares
+        like with like."""
+        coeffs = self.unpack(coeffs, 0, 0)
+        vec = self.vector_kind.features(coeffs.vector)
+        M = coeffs.matrix.astype(np.float64).reshape(coeffs.matrix.shape[0], -1)
+        lanes = M.shape[1] // coeffs.matrix.shape[1] ** 2
+        dc = np.max(np.abs(M[:, :lanes]), initial=0.0)
+        out = np.zeros((vec.shape[0], vec.shape[1] + M.shape[1]))
+        out[:, :vec.shape[1]] = vec
+        out[coeffs.glossy_rows, vec.shape[1]:] = M / (dc if dc > 0 else 1.0)
+        return out
+
+    def concat(self, first, then):
+        first, then = self.unpack(first, 0, 0), self.unpack(then, 0, 0)
+        G = first.matrix.shape[0]
+        rows = np.where(then.rows >= 0, then.rows + G, -1).astype(np.int32)
+        dt = first.matrix.dtype
+        return GlossyTransfer(
+            self.vector_kind.concat(first.vector, then.vector),
+            np.concatenate([first.matrix, then.matrix.astype(dt)]),
+            np.concatenate([first.rows, rows]),
+            *(np.concatenate([getattr(first, n), getattr(then, n)])
+              for n in ("normals", "specular", "exponent")))
+
     def to_members(self, coeffs):
         return {"coeffs": coeffs.vector, "matrix": coeffs.matrix, "glossy_rows": coeffs.rows,
                 "glossy_normals": coeffs.normals, "specular": coeffs.specular,

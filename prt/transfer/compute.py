@@ -116,7 +116,7 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
     t0 = time.perf_counter()
     if settings.mode == "unshadowed":
         T = unshadowed(arrays.normals[start:], settings.order)
-        coeffs = _with_matrices(mesh, arrays, settings, T.astype(np.float32), None, None)
+        coeffs = _with_matrices(mesh, arrays, settings, T.astype(np.float32), None, start)
         result = TransferResult(coeffs, settings, 0, 0, time.perf_counter() - t0)
         if finish is not None:
             finish(result)
@@ -158,14 +158,14 @@ def compute(mesh, settings=None, *, executor=None, threads=None, checkpoint=None
             rows, [(lo - start, hi - start) for lo, hi in plan.bounds])
         if start:
             coeffs, applied = bouncer.bounce_given(T0, arrays.albedo, indptr, indices, data,
-                                                   known, settings.bounces,
+                                                   _vector(known), settings.bounces,
                                                    settings.tolerance)
         else:
             coeffs, applied = bouncer.bounce(T0, arrays.albedo, indptr, indices, data,
                                              settings.bounces, settings.tolerance)
     else:
         coeffs, applied = T0.astype(np.float32), 0
-    coeffs = _with_matrices(mesh, arrays, settings, coeffs, parts, plan)
+    coeffs = _with_matrices(mesh, arrays, settings, coeffs, parts, start, known)
     seconds = time.perf_counter() - t0
     result = TransferResult(coeffs, settings, applied, sum(plan.rays(i) for i in todo),
                             seconds)
@@ -197,15 +197,18 @@ def _start(start, known, arrays, settings):
     """Validate ``start`` (0 <= start < V) and, for interreflection, ``known``."""
     V = arrays.positions.shape[0]
     start = nonneg_int(start, "start", V - 1)
-    if start and np.any(arrays.glossy):
-        raise PrtError("transfer of a vertex subset (start > 0) is not available for "
-                       "meshes with glossy vertices yet")
     if start and settings.mode == "interreflected":
         want = registry.get(settings.kind).plain_shape(start, settings.order ** 2)
-        if known is None or np.shape(known) != want:
+        if known is None or np.shape(_vector(known)) != want:
             raise ParamError("known", f"must be the {want} transfer of the first {start} "
                              f"vertices, got {None if known is None else np.shape(known)}")
     return start
+
+
+def _vector(known):
+    """The vector part of a transfer (the whole of a vector kind's plain array): what
+    diffuse bounces gather from (:class:`prt.kinds.glossy.GlossyTransfer` has one)."""
+    return getattr(known, "vector", known)
 
 
 def _collect(i, res, plan, T0, parts, start=0):
@@ -214,29 +217,35 @@ def _collect(i, res, plan, T0, parts, start=0):
     parts[i] = {k: v for k, v in res.items() if k != "T"}
 
 
-def _with_matrices(mesh, arrays, settings, vector, parts, plan):
-    """``vector`` unchanged for a diffuse scene; with glossy vertices, the
-    :class:`prt.kinds.glossy.GlossyTransfer` of their matrices (:mod:`prt.transfer.glossy`):
-    the identity when unshadowed, else the Gaunt contraction of the chunks' visibility,
-    plus the interreflected light gathered from the converged diffuse transfer."""
-    g = np.flatnonzero(arrays.glossy)
-    if not g.size:
+def _with_matrices(mesh, arrays, settings, vector, parts, start=0, known=None):
+    """``vector`` (the transfer of vertices start..V-1) unchanged for a diffuse scene;
+    with glossy vertices among them, the :class:`prt.kinds.glossy.GlossyTransfer` of
+    their matrices (:mod:`prt.transfer.glossy`): the identity when unshadowed (``parts``
+    None), else the Gaunt contraction of the chunks' visibility, plus the interreflected
+    light gathered from the converged diffuse transfer of every vertex (``known``'s for
+    vertices 0..start-1)."""
+    V = arrays.glossy.shape[0]
+    g = start + np.flatnonzero(arrays.glossy[start:])
+    if not np.any(arrays.glossy):
         return vector
     order, C = settings.order, settings.order ** 2
-    _warn_sharp(mesh, g, order)
+    if g.size:
+        _warn_sharp(mesh, g, order)
     if parts is None:
         M = np.broadcast_to(np.eye(C, dtype=np.float32), (g.size, C, C)).copy()
     else:
-        vis = np.concatenate([p["vis"] for p in parts if "vis" in p])
+        with_vis = [p for p in parts if "vis" in p]
+        vis = (np.concatenate([p["vis"] for p in with_vis]) if with_vis
+               else np.empty((0, gaunt.product_order(order) ** 2)))
         M = gaunt.contract(vis, order)
         if settings.mode == "interreflected":
-            M = glossy_kernels.interreflect(M, [p for p in parts if "vis" in p],
-                                            arrays.faces, vector, arrays.albedo, order,
-                                            settings.samples)
+            total = vector if not start else np.concatenate([_vector(known), vector])
+            M = glossy_kernels.interreflect(M, with_vis, arrays.faces, total, arrays.albedo,
+                                            order, settings.samples)
         M = M.astype(np.float32)
-    rows = np.full(arrays.glossy.shape[0], -1, dtype=np.int32)
-    rows[g] = np.arange(g.size, dtype=np.int32)
-    specular, exponent = _material(mesh, arrays.glossy.shape[0])
+    rows = np.full(V - start, -1, dtype=np.int32)
+    rows[g - start] = np.arange(g.size, dtype=np.int32)
+    specular, exponent = _material(mesh, V)
     return GlossyTransfer(vector, M, rows, arrays.normals[g].astype(np.float32),
                           specular[g], exponent[g])
 

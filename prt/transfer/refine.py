@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from prt import atomic
-from prt.errors import ParamError, PrtError
+from prt.errors import ParamError
 from prt.geometry import refine as surgery
 from prt.geometry.twins import TwinLayer
 from prt.geometry.world import SceneMesh
@@ -137,10 +137,17 @@ def choose(change, cost, tolerance, budget):
     return out
 
 
+def kind_of(settings, mesh):
+    """The transfer kind a precompute of ``mesh`` produces: the mode's, or its glossy
+    kind when the mesh has glossy vertices (:mod:`prt.kinds.glossy`)."""
+    if not np.any(getattr(mesh, "glossy", False)):
+        return settings.kind
+    return "glossy_channel" if settings.mode == "interreflected" else "glossy"
+
+
 def check_refinable(settings, mesh):
     """PrtError unless ``settings.refine`` can refine ``mesh``: the vertex budget must
-    exceed the mesh's vertex count (ParamError ``refine``), and glossy vertices are not
-    refined yet (their transfer matrices have no subset computation)."""
+    exceed the mesh's vertex count (ParamError ``refine``)."""
     ref = settings.refine
     if ref is None:
         return
@@ -148,10 +155,6 @@ def check_refinable(settings, mesh):
     if ref.max_vertices <= V:
         raise ParamError("refine", f"max_vertices {ref.max_vertices} must exceed the mesh's "
                          f"{V} vertices")
-    if np.any(getattr(mesh, "glossy", False)):
-        raise PrtError("refine: meshes with glossy objects cannot be refined yet (their "
-                       "transfer matrices are not computed on a vertex subset); remove "
-                       "the refine setting or make the objects diffuse")
 
 
 def refine(mesh, settings, *, executor=None, threads=None, checkpoint=None, resume=False,
@@ -195,20 +198,21 @@ def refine(mesh, settings, *, executor=None, threads=None, checkpoint=None, resu
     check_refinable(settings, mesh)
     key = _key(mesh, settings, chunk_rays)
     rounds = None if folder is None else folder / "rounds"
-    state = _load_last(rounds, key, mesh, settings.kind) if resume and rounds is not None else None
+    kind = kind_of(settings, mesh)
+    state = _load_last(rounds, key, mesh, kind) if resume and rounds is not None else None
     rays = 0
     if state is None:
         # each round is saved (finish) before its chunk checkpoints are removed
         res = compute(mesh, settings, checkpoint=_sub(folder, 0), **run,
                       finish=lambda r: _save(rounds, 0, key, mesh, r.coeffs, r.bounces,
-                                             settings.kind))
+                                             kind))
         k, coeffs, bounces, rays = 0, res.coeffs, res.bounces, res.rays
     else:
         k, mesh, coeffs, bounces = state
         log.info("resuming refinement after round %d (%d vertices)", k,
                  mesh.positions.shape[0])
     while True:
-        _, _, geo, change, cost = edge_changes(mesh, coeffs, settings.kind)
+        _, _, geo, change, cost = edge_changes(mesh, coeffs, kind)
         V = mesh.positions.shape[0]
         budget = min(ref.max_vertices - V, max(1, int(ROUND_GROWTH * V)))
         pick = choose(change, cost, ref.tolerance, budget)
@@ -218,10 +222,9 @@ def refine(mesh, settings, *, executor=None, threads=None, checkpoint=None, resu
         grown = {}
 
         def keep(sub, k=k, refined=refined, coeffs=coeffs, bounces=bounces, grown=grown):
-            grown["coeffs"] = np.concatenate([coeffs, sub.coeffs.astype(coeffs.dtype)])
+            grown["coeffs"] = registry.get(kind).concat(coeffs, sub.coeffs)
             grown["bounces"] = max(bounces, sub.bounces)
-            _save(rounds, k + 1, key, refined, grown["coeffs"], grown["bounces"],
-                  settings.kind)
+            _save(rounds, k + 1, key, refined, grown["coeffs"], grown["bounces"], kind)
 
         sub = compute(refined, settings, checkpoint=_sub(folder, k + 1), start=V,
                       known=coeffs, finish=keep, **run)
@@ -266,7 +269,8 @@ def _save(rounds, k, key, mesh, coeffs, bounces, kind):
                      bounces=bounces, positions=mesh.positions, normals=mesh.normals,
                      faces=mesh.faces, albedo=mesh.albedo, object_id=mesh.object_id,
                      double_sided=mesh.double_sided, face_twin=mesh.twins.face_twin,
-                     n_traced=mesh.twins.n_traced, **members)
+                     n_traced=mesh.twins.n_traced, glossy=mesh.glossy,
+                     specular=mesh.specular, exponent=mesh.exponent, **members)
     for old in rounds.glob("round_*.npz"):  # only the last round is needed to resume
         if old.name != f"round_{k:03d}.npz":
             old.unlink()
@@ -288,7 +292,8 @@ def _load_last(rounds, key, mesh, kind):
                     albedo=z["albedo"], object_id=z["object_id"],
                     double_sided=z["double_sided"], names=list(mesh.names),
                     reports=list(mesh.reports),
-                    twins=TwinLayer(z["face_twin"], int(z["n_traced"])))
+                    twins=TwinLayer(z["face_twin"], int(z["n_traced"])), glossy=z["glossy"],
+                    specular=z["specular"], exponent=z["exponent"])
                 return int(z["round"]), refined, coeffs, int(z["bounces"])
         except Exception:  # a damaged checkpoint is recomputed, never trusted
             log.warning("refinement checkpoint %s is damaged; ignoring it", f)

@@ -171,6 +171,22 @@ def test_resume_after_an_interruption_gives_the_same_bytes(plane_and_occluder, t
     assert not ck.exists()
 
 
+def test_glossy_refinement_resumes_to_the_same_bytes(plane_and_occluder, tmp_path):
+    m = _glossy(plane_and_occluder)
+    st = _settings("interreflected", n=500, tol=0.05, bounces=1)
+    want = refinement.refine(m, st, threads=2)
+    ck = tmp_path / "ck"
+    with pytest.raises(KeyboardInterrupt):
+        refinement.refine(m, st, threads=1, checkpoint=ck, chunk_rays=4096,
+                          progress=interrupt_after(22))
+    assert (ck / "rounds" / "round_000.npz").is_file()
+    got = refinement.refine(m, st, threads=2, checkpoint=ck, chunk_rays=4096, resume=True)
+    for name in ("vector", "matrix", "rows", "normals", "specular", "exponent"):
+        a, b = getattr(got.result.coeffs, name), getattr(want.result.coeffs, name)
+        assert a.tobytes() == b.tobytes(), name
+    assert np.array_equal(got.mesh.glossy, want.mesh.glossy)
+
+
 def test_a_budget_not_above_the_mesh_is_a_param_error(plane_and_occluder):
     with pytest.raises(ParamError, match="refine max_vertices 100 must exceed the mesh's 293"):
         refinement.refine(plane_and_occluder, _settings(n=100))
@@ -214,14 +230,38 @@ def test_choose_takes_the_largest_changes_first_within_the_budget():
     assert not refinement.choose(change, cost, 1.0, 100).any()
 
 
-def test_glossy_meshes_are_refused_with_a_clear_error(plane_and_occluder):
-    from prt.errors import PrtError
+def _glossy(m):
+    """``m`` with its plane (object 0) a glossy Phong surface."""
+    g = scene_mesh([(m.positions, m.faces, (0.5, 0.5, 0.5), False)])
+    g.object_id = m.object_id
+    g.glossy = np.asarray(m.object_id) == 0
+    g.specular = np.where(g.glossy[:, None], 0.4, 0.0).repeat(3, axis=1).astype(np.float32)
+    g.exponent = np.where(g.glossy, 8.0, 0.0).astype(np.float32)
+    return g
 
-    m = plane_and_occluder
-    glossy = scene_mesh([(m.positions, m.faces, (0.5, 0.5, 0.5), False)])
-    glossy.glossy = np.ones(len(m.positions), bool)
-    with pytest.raises(PrtError, match="glossy objects cannot be refined yet"):
-        refinement.refine(glossy, _settings())
+
+@pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
+def test_glossy_transfer_refines_around_the_shadow_and_keeps_old_matrices(
+        plane_and_occluder, mode):
+    m = _glossy(plane_and_occluder)
+    V = m.positions.shape[0]
+    st = _settings(mode, n=600, tol=0.05)
+    r = refinement.refine(m, st, threads=2)
+    T = r.result.coeffs
+    kind = registry.get(r.result.kind)
+    assert kind.name == ("glossy" if mode == "shadowed" else "glossy_channel")
+    assert r.vertices_after > V and kind.check(T) == (r.vertices_after, 9)
+    dist = np.linalg.norm((r.mesh.positions[V:] - FOOT)[:, [0, 2]], axis=1)
+    assert np.median(dist) < 2 * HEIGHT  # the new vertices are around the shadow
+    # the first pass's matrices are kept bit for bit; every new glossy vertex has one
+    first = compute(m, st, threads=2).coeffs
+    G0 = first.matrix.shape[0]
+    assert T.matrix[:G0].tobytes() == first.matrix.tobytes()
+    assert np.array_equal(T.rows >= 0, r.mesh.glossy)
+    np.testing.assert_allclose(T.normals, r.mesh.normals[r.mesh.glossy], atol=1e-6)
+    if mode == "shadowed":  # new rows agree with a full computation on the refined mesh
+        full = compute(r.mesh, st, threads=2).coeffs
+        np.testing.assert_allclose(T.matrix, full.matrix, atol=0.05)
 
 
 def test_split_edges_carries_the_material_of_glossy_vertices():
