@@ -56,6 +56,13 @@ MAX_SPP = 256
 #: Largest image side in pixels.
 MAX_IMAGE_SIDE = 16384
 
+#: Most worker processes ``--cluster local:N`` starts on one machine.
+MAX_LOCAL_WORKERS = 1024
+
+#: Address schemes of a Dask scheduler ``--cluster`` accepts (``tls`` needs the
+#: scheduler's certificates in the Dask configuration).
+CLUSTER_SCHEMES = ("tcp", "tls")
+
 #: Frames of a relighting animation, and its frame rate (frames per second).
 MAX_FRAMES = 100000
 MAX_FPS = 100.0
@@ -200,6 +207,28 @@ class Refinement:
                        value.get("tolerance", DEFAULT_REFINE_TOLERANCE))
         raise ParamError(param, f"must be a table {{ max_vertices = N, tolerance = t }}, "
                          f"got {value!r}")
+
+
+def check_cluster(spec, param="cluster"):
+    """Where a precompute runs: ``local:N`` (N worker processes on this machine) or the
+    address ``tcp://HOST:PORT`` (or ``tls://``) of a running Dask scheduler. Returned
+    unchanged when valid. It is an execution option, never part of
+    :class:`TransferSettings`: the result does not depend on it."""
+    if not isinstance(spec, str):
+        raise ParamError(param, f"must be 'local:N' or 'tcp://HOST:PORT', got {spec!r}")
+    if spec.startswith("local:"):
+        n = spec[6:]
+        if not (n.isdigit() and 1 <= int(n) <= MAX_LOCAL_WORKERS):
+            raise ParamError(param, f"must be 'local:N' with N in 1..{MAX_LOCAL_WORKERS} "
+                             f"worker processes, got {spec!r}")
+        return spec
+    scheme, sep, rest = spec.partition("://")
+    host, colon, port = rest.rpartition(":")
+    if (sep and scheme in CLUSTER_SCHEMES and colon and host.strip("[]")
+            and port.isdigit() and 1 <= int(port) <= 65535 and "/" not in rest):
+        return spec
+    raise ParamError(param, f"must be 'local:N' (N in 1..{MAX_LOCAL_WORKERS}) or a scheduler "
+                     f"address 'tcp://HOST:PORT', got {spec!r}")
 
 
 # ---------------------------------------------------------------- transfer settings

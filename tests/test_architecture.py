@@ -23,6 +23,8 @@ LAYERS = [
     ("io", ("prt.io",)),
     ("lighting", ("prt.lighting",)),
     ("transfer", ("prt.transfer",)),
+    # the Dask executor (client side) and what its workers run, over the engine
+    ("distributed", ("prt.transfer.distributed", "prt.transfer.tasks")),
     ("shading", ("prt.shading",)),
     ("render", ("prt.render",)),
     ("compat", ("prt.envmap",)),

@@ -20,6 +20,10 @@ Stages (issue 7):
   (``prt.shading.shade.prepare``, what a relit frame uses): ms per frame and bytes/s over the
   transfer array, paired run by run with a parallel streaming read of the same bytes; and
   the packing time (once per load).
+* ``distributed`` — the bunny scene's precompute on Dask (``local:1``, ``local:2``) against
+  local threads at 1024 rays per vertex, as same-round ratios, and the cost model of a
+  large cluster (per-task and serial costs, predicted speed-ups, a check with many
+  sleeping workers): ``tools/bench_distributed.py``, docs/DISTRIBUTED.md.
 * ``relight`` — frames/s of a 512x512 frame of the bunny at order 5 (shade + interpolate at
   the visibility buffer, ``prt.render.renderer.Renderer.frame``), with and without PNG
   encoding; baseline: the shade alone.
@@ -39,7 +43,8 @@ separately as ``first_call_overhead_s`` and never enters a figure. ``ratio`` is 
 
 Usage::
 
-    python tools/bench.py [--quick] [--stages compile,sh,project,precompute,shade,relight]
+    python tools/bench.py [--quick] [--stages compile,sh,project,precompute,shade,relight,glossy,
+                          distributed]
                           [--repeat 7] [-o out/bench] [--readme README.md]
 
 ``--quick`` shrinks every problem (fewer directions, no 4096x2048 map, the decimated bunny
@@ -63,7 +68,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FULL_BUNNY = ROOT.parent / "shared" / "data" / "meshes" / "stanford-bunny.obj"
 SCENE_BUNNY = ROOT / "scenes" / "meshes" / "bunny.ply"
-STAGES = ("compile", "sh", "project", "precompute", "shade", "relight", "glossy")
+STAGES = ("compile", "sh", "project", "precompute", "shade", "relight", "glossy",
+          "distributed")
 
 
 # --------------------------------------------------------------------------- timing
@@ -505,6 +511,13 @@ def bench_glossy(rep, quick, repeat):
                 higher_is_better=False, pair_ratio=ratio)
     rep.add("glossy", f"per-camera setup (visibility buffer + pixel weights), {case}",
             smed * 1e3, "ms", higher_is_better=False)
+
+
+def bench_distributed(rep, quick, repeat):
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_distributed
+
+    bench_distributed.run(rep, quick, repeat)
 
 
 def markdown(records, meta):

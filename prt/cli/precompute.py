@@ -8,17 +8,23 @@ the same bytes an uninterrupted run would. The output is locked (``OUT.lock``,
 :mod:`prt.lock`) for the whole job, so two runs never share a checkpoint; the chunks are
 removed only once the output is durably written; the memory the job needs is checked
 against the machine's before anything is allocated (:mod:`prt.transfer.footprint`).
+``--cluster`` (or ``[transfer] cluster``) runs the chunks on a Dask cluster
+(:mod:`prt.transfer.distributed`, docs/DISTRIBUTED.md) to the same result; ``--threads``
+runs locally even when the scene names a cluster.
 """
 
+import contextlib
 import logging
 from pathlib import Path
 
 from prt import atomic, lock
 from prt.cli.options import add_command, check_output
+from prt.errors import PrtError
 from prt.io import scene as scenemod
 from prt.io import transferfile
-from prt.settings import DEFAULT_REFINE_TOLERANCE, MODES, Refinement
+from prt.settings import DEFAULT_REFINE_TOLERANCE, MODES, Refinement, check_cluster
 from prt.transfer import footprint
+from prt.transfer.distributed import WorkersLost
 from prt.transfer.executor import ThreadExecutor
 from prt.transfer.refine import check_refinable, refine
 from prt.transfer.store import discard_if_empty
@@ -38,6 +44,8 @@ examples:
   prt precompute scenes/cornell.toml -o out/cornell.npz --refine 40000
   prt precompute scenes/cornell.toml -o out/cornell.npz --samples 512 --bounces 3
   prt precompute scenes/bunny.toml -o out/bunny.npz --resume
+  prt precompute scenes/bunny.toml -o out/bunny.npz --cluster local:2
+  prt precompute scenes/bunny.toml -o out/bunny.npz --cluster tcp://10.0.0.5:8786
 """
 
 
@@ -57,7 +65,11 @@ def register(subparsers):
                    help="refine the mesh where the transfer changes most, to at most N "
                         "vertices, until no edge changes by more than t (default "
                         f"{DEFAULT_REFINE_TOLERANCE:g}); scene default")
-    p.add_argument("--threads", type=int, help="worker threads; all CPUs when omitted")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--threads", type=int, help="worker threads; all CPUs when omitted")
+    g.add_argument("--cluster", metavar="SPEC",
+                   help="run on Dask: local:N worker processes, or tcp://HOST:PORT of a "
+                        "scheduler (docs/DISTRIBUTED.md); scene default")
     p.add_argument("--float16", action="store_true", help="store coefficients as float16")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its checkpoint (OUT.partial/)")
@@ -78,12 +90,23 @@ def run(args):
                               bounces=args.bounces, tolerance=args.tolerance, seed=args.seed,
                               refine=None if args.refine is None else
                               Refinement.of(args.refine))
-    executor = ThreadExecutor(args.threads)
+    # the flags override the scene's cluster too; --threads runs here whatever it says
+    cluster = None if args.threads is not None else (args.cluster or sc.cluster)
+    if st.mode == "unshadowed":  # a closed form: no rays, nothing to distribute
+        cluster = None
+    if cluster is not None:
+        check_cluster(cluster)
     ckpt = checkpoint_folder(out)
     with atomic.new_folders(out.parent), lock.locked(out, "prt precompute"):
         atomic.remove_temporaries(out)  # of a final write a kill interrupted
         try:
-            return _precompute(args, sc, st, executor, out, ckpt)
+            # connect first: an unreachable scheduler or a refused worker fails before
+            # the mesh is built
+            with _executor(cluster, args.threads) as executor:
+                return _precompute(args, sc, st, executor, cluster, out, ckpt)
+        except WorkersLost as exc:  # one line: the message says --resume continues
+            discard_if_empty(ckpt)
+            raise PrtError(f"{exc} (checkpoint {ckpt})") from None
         except KeyboardInterrupt:
             if discard_if_empty(ckpt):
                 log.warning("finished chunks are kept in %s; run again with --resume to "
@@ -95,7 +118,7 @@ def run(args):
             raise
 
 
-def _precompute(args, sc, st, executor, out, ckpt):
+def _precompute(args, sc, st, executor, cluster, out, ckpt):
     from tqdm import tqdm
 
     mesh = sc.build()
@@ -103,8 +126,10 @@ def _precompute(args, sc, st, executor, out, ckpt):
     check_refinable(st, mesh)  # before any output: a budget below the mesh is a mistake
     Vmax = V if st.refine is None else max(V, st.refine.max_vertices)
     # a refined mesh has about two faces per vertex more, as a split of an edge makes
+    # (on a cluster the chunks in flight are in the workers' memory, Dask's limit there)
     footprint.check_precompute(Vmax, mesh.faces.shape[0] + 2 * (Vmax - V), st,
-                               executor.threads, int(mesh.glossy.sum()))
+                               executor.threads if cluster is None else 0,
+                               int(mesh.glossy.sum()))
     log.info("%s: %d vertices, %d faces; %s", sc.path, V, mesh.faces.shape[0], st.describe())
     total = 0 if st.mode == "unshadowed" else V * st.samples
     quiet = getattr(args, "quiet", False)
@@ -123,15 +148,41 @@ def _precompute(args, sc, st, executor, out, ckpt):
                                                                      coeffs=coeffs))
 
     try:
+        progress = bar.update if cluster is None else _cluster_progress(bar, executor)
         done = refine(mesh, st, executor=executor, checkpoint=ckpt, resume=args.resume,
-                      progress=bar.update, on_round=grew, finish=write)
+                      progress=progress, on_round=grew, finish=write)
     finally:
         bar.close()
     res, V = done.result, done.vertices_after
     rate = res.rays / res.seconds if res.seconds > 0 else 0.0
+    where = "" if cluster is None else (
+        f" on {cluster}: {_count(len(executor.workers_seen), 'worker')} seen, "
+        f"{_count(executor.retried, 'task')} retried")
     if not quiet:
         if st.refine is not None:
             print(f"prt precompute: {done.summary()}")
         print(f"prt precompute: {V} vertices, {res.rays} rays, {res.seconds:.2f} s, "
-              f"{rate / 1e6:.2f} M rays/s -> {out}")
+              f"{rate / 1e6:.2f} M rays/s{where} -> {out}")
     return 0
+
+
+def _count(n, what):
+    return f"{n} {what}{'s' * (n != 1)}"
+
+
+def _executor(cluster, threads):
+    """The executor of a run: a Dask cluster, or local threads."""
+    if cluster is None:
+        return contextlib.nullcontext(ThreadExecutor(threads))
+    from prt.transfer.distributed import DaskExecutor
+
+    return DaskExecutor(cluster)
+
+
+def _cluster_progress(bar, executor):
+    """Progress that also shows the cluster: workers seen and tasks retried."""
+    def update(rays):
+        bar.set_postfix_str(f"{len(executor.workers_seen)} workers, "
+                            f"{executor.retried} retried", refresh=False)
+        bar.update(rays)
+    return update

@@ -34,7 +34,8 @@ from prt.io.tomlcheck import Context, albedo_of, bool_of, check_keys, file_of, v
 _TOP = ("camera", "lighting", "transfer", "object", "ground")
 _CAMERA = ("origin", "target", "up", "vfov", "width", "height")
 _LIGHTING = ("envmap", "layout", "rotate")
-_TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed", "refine")
+_TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed", "refine",
+             "cluster")
 _OBJECT = ("name", "mesh", "albedo", "material", "double_sided", "crease_angle", "translate",
            "rotate", "scale", "matrix")
 _GROUND = ("center", "size", "resolution", "albedo", "material", "double_sided")
@@ -85,7 +86,9 @@ class Ground:
 class Scene:
     """A parsed scene file. ``camera`` and ``lighting`` are None when the file has no
     such table (a precompute needs neither). ``hash`` is the sha256 (hex) of the scene
-    file's bytes and of every mesh file's bytes, in object order."""
+    file's bytes and of every mesh file's bytes, in object order, the ``[transfer]
+    cluster`` line left out (where a transfer is computed does not change it).
+    ``cluster`` is that line's value (``local:N`` or a Dask scheduler address) or None."""
 
     path: Path
     camera: Camera | None
@@ -94,6 +97,7 @@ class Scene:
     objects: tuple
     ground: Ground | None
     hash: str
+    cluster: str | None = None
 
     @property
     def glossy(self) -> bool:
@@ -150,6 +154,7 @@ def _transfer(ctx, data):
     """The ``[transfer]`` table over the defaults of :class:`prt.settings.TransferSettings`
     (converged interreflection unless ``bounces`` is given)."""
     check_keys(ctx, "transfer", data, _TRANSFER)
+    data = {k: v for k, v in data.items() if k != "cluster"}  # where, not what: _cluster
     for key in ("order", "samples", "bounces", "seed"):
         val = data.get(key, 0)
         if isinstance(val, bool) or not isinstance(val, int):
@@ -158,6 +163,18 @@ def _transfer(ctx, data):
         return settings.TransferSettings().override(**data)
     except ParamError as exc:  # the parameter is the key: its line in [transfer]
         raise ctx.error("transfer", exc.param, str(exc)) from None
+
+
+def _cluster(ctx, data):
+    """``[transfer] cluster``: where the precompute runs (``local:N`` or a Dask scheduler
+    address, :func:`prt.settings.check_cluster`), or None. An execution option, kept out
+    of the settings: the transfer computed is the same wherever it runs."""
+    if "cluster" not in data:
+        return None
+    try:
+        return settings.check_cluster(data["cluster"])
+    except ParamError as exc:
+        raise ctx.error("transfer", "cluster", str(exc)) from None
 
 
 def _matrix(ctx, table, data):
@@ -330,6 +347,7 @@ def load(path) -> Scene:
     camera = _camera(ctx, data["camera"]) if "camera" in data else None
     lighting = _lighting(ctx, data["lighting"], base) if "lighting" in data else None
     transfer = _transfer(ctx, data.get("transfer", {}))
+    cluster = _cluster(ctx, data.get("transfer", {}))
     objs = data.get("object", [])
     if isinstance(objs, dict) or not isinstance(objs, list):
         raise ctx.error(None, "object", "objects must be an array of tables: write [[object]]")
@@ -337,6 +355,11 @@ def load(path) -> Scene:
     ground = _ground(ctx, data["ground"]) if "ground" in data else None
     if not objects and ground is None:
         raise PrtError(f"{path}: the scene has no [[object]] and no [ground]: nothing to shade")
+    skip = ctx.line_of("transfer", "cluster") if cluster is not None else None
+    if skip is not None:  # the same transfer wherever it runs: hash the rest
+        skip -= 1
+        raw = "".join(line for n, line in enumerate(text.splitlines(keepends=True))
+                      if n != skip).encode("utf-8")
     return Scene(path=path, camera=camera, lighting=lighting, transfer=transfer,
                  objects=objects, ground=ground,
-                 hash=scene_hash(raw, [o.mesh for o in objects]))
+                 hash=scene_hash(raw, [o.mesh for o in objects]), cluster=cluster)

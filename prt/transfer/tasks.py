@@ -1,0 +1,132 @@
+"""What a Dask worker runs for the precompute (:mod:`prt.transfer.distributed` is the
+client side): the task that computes a batch of chunks with the mode's estimator, the
+identity a worker must share with the client (prt version, conventions, the libraries
+that decide the bits), and the errors a task sends back.
+
+Nothing here imports dask at module level: the task imports ``distributed`` when it runs
+(on a worker, where it is installed).
+"""
+
+import dataclasses
+import functools
+import importlib.metadata
+import threading
+import time
+
+import numpy as np
+
+import prt
+from prt.constants import N_BASE_SETS
+from prt.errors import PrtError
+
+#: Event topic of the task starts (chunk index and worker), for retries and workers seen.
+TOPIC = "prt-chunk-start"
+
+
+def identity():
+    """What decides the bits of a chunk on this process: prt's version, its conventions
+    (base sets, ray-origin placement, transfer file format) and the versions of the
+    libraries whose arithmetic a chunk uses. Workers must match the client exactly."""
+    from prt.io.transferfile import FORMAT_VERSION
+    from prt.transfer.plan import ORIGINS_VERSION
+
+    return {"prt": prt.__version__,
+            "conventions": f"sets {N_BASE_SETS}, origins {ORIGINS_VERSION}, "
+                           f"format {FORMAT_VERSION}",
+            **_library_versions()}
+
+
+@functools.cache
+def _library_versions():
+    """numpy, numba and embreex versions (read once: the metadata scan takes ms, and
+    every task checks them)."""
+    def version(dist):
+        try:
+            return importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            return "missing"
+
+    return {name: version(name) for name in ("numpy", "numba", "embreex")}
+
+
+def describe(ident):
+    """``prt 0.1.0 (sets 16, origins 2, format 3; numpy ..., numba ..., embreex ...)``."""
+    libs = ", ".join(f"{k} {ident.get(k)}" for k in ("numpy", "numba", "embreex"))
+    return f"prt {ident.get('prt')} ({ident.get('conventions')}; {libs})"
+
+
+class WorkerRefused(PrtError):
+    """A worker runs another prt (version, conventions or libraries)."""
+
+    def __init__(self, worker, theirs, ours):
+        super().__init__(worker, theirs, ours)
+        self.message = (f"worker {worker} runs {describe(theirs)}, this client "
+                        f"{describe(ours)}: install the same prt on every worker")
+
+    def __str__(self):
+        return self.message
+
+
+class ChunkOutOfMemory(PrtError):
+    """Chunk ``i`` ran out of memory (raised on the worker, named on the client)."""
+
+    def __init__(self, i, worker, limit):
+        super().__init__(i, worker, limit)
+        self.i, self.worker, self.limit = i, worker, limit
+
+
+def run_chunks(shared, fn, batch, expect):
+    """The task on a worker: ``[(i, fn(*shared, *args), seconds)]`` for the chunks
+    ``batch`` = [(i, args), ...], after checking the worker's identity.
+
+    Each start is logged to the scheduler (:data:`TOPIC`) before its work, so the client
+    knows which chunk was running where, and counts a chunk started twice (its first
+    worker died) as retried."""
+    from distributed import get_worker
+
+    worker = get_worker()
+    mine = identity()
+    if mine != expect:
+        raise WorkerRefused(worker.address, mine, expect)
+    shared = _aligned(shared)
+    out = []
+    for i, args in batch:
+        worker.log_event(TOPIC, {"i": i, "worker": worker.address})
+        t0 = time.perf_counter()
+        try:
+            res = fn(*shared, *args)
+        except MemoryError:
+            raise ChunkOutOfMemory(i, worker.address,
+                                   worker.memory_manager.memory_limit) from None
+        out.append((i, res, time.perf_counter() - t0))
+    return out
+
+
+_ALIGNED = {}  # id of the shared tuple on this worker -> (that tuple, its aligned copy)
+_ALIGNED_LOCK = threading.Lock()
+
+
+def _aligned(shared):
+    """``shared`` with every array (also inside dataclasses such as the Geometry)
+    aligned and C-contiguous, made once per shared tuple and worker. Dask hands a worker
+    arrays straight from its receive buffer at any byte offset; numba compiles, and runs,
+    slower code for unaligned arrays (measured: a worker's chunks took ~10% longer)."""
+    with _ALIGNED_LOCK:
+        got = _ALIGNED.get(id(shared))
+        if got is None or got[0] is not shared:
+            _ALIGNED.clear()  # one precompute at a time per worker, like ray_scene
+            got = _ALIGNED[id(shared)] = (shared, tuple(_align(x) for x in shared))
+        return got[1]
+
+
+def _align(x):
+    if isinstance(x, np.ndarray):
+        return np.require(x, requirements=("A", "C"))
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        changed = {}
+        for f in dataclasses.fields(x):
+            a = getattr(x, f.name)
+            if isinstance(a, np.ndarray) and _align(a) is not a:
+                changed[f.name] = _align(a)
+        return dataclasses.replace(x, **changed) if changed else x
+    return x
