@@ -1,9 +1,23 @@
-"""The one embreex adapter: float32 cast, chunking, a thread pool on all cores.
+"""The one Embree adapter: input checks, float32 cast, chunking, a thread pool on all cores.
 
-Embree works in float32; this module is the only place that casts to it and the only
-one that imports embreex. embreex releases the GIL inside ``run``, so casting chunks
-from a thread pool uses every core. embreex fixes tnear = 0: callers offset their ray
-origins off the surface themselves (see :mod:`prt.constants`).
+Embree works in float32; this module is the only place that casts to it and, with
+:mod:`prt.geometry.embree` (the ctypes binding it uses), the only one that touches
+Embree. Two paths answer the same queries, chosen by the environment variable
+``PRT_RAYS`` (or the ``path`` argument):
+
+* ``packet`` (default): Embree's packet interface (``rtcOccluded16``, ``rtcIntersect8``)
+  called from a numba kernel that holds no GIL (:mod:`prt.geometry.embree`);
+* ``embreex``: embreex's ``run``, one ``rtcOccluded1`` / ``rtcIntersect1`` per ray in
+  a Cython loop (also GIL-free); kept as the reference and the fallback.
+
+Both build the scene with the same flags (``RTC_SCENE_FLAG_ROBUST``, embreex's choice;
+see :data:`prt.geometry.embree.SCENE_FLAGS`) and give bit-identical answers
+(tests/geometry/test_raycast_paths.py). Both release the GIL, so casting chunks from a
+thread pool uses every core. Both fix tnear = 0: callers offset their ray origins off
+the surface themselves (see :mod:`prt.constants`). Every check on user input happens
+here, before any call into C: a mesh with no triangles, NaN/Inf (or beyond float32)
+coordinates, a face index out of range; rays of the wrong shape, NaN/Inf, a zero
+direction; a negative or NaN tfar.
 
 embreex facts relied on: ``run(o, d, query='OCCLUDED')`` returns int32, 0 where the
 ray is blocked and -1 where it is free; ``run(o, d, output=1)`` returns a dict with
@@ -23,8 +37,10 @@ import numpy as np
 from prt._jit import jit
 from prt.errors import PrtError
 
-#: Rays per embreex call when a large query is split over threads.
+#: Rays per call when a large query is split over threads.
 _PIECE = 1 << 16
+#: The ray-casting paths, by the name ``PRT_RAYS`` takes; the first is the default.
+PATHS = ("packet", "embreex")
 
 
 @dataclass(frozen=True)
@@ -61,6 +77,58 @@ def _copy_hits_kernel(p, ru, rv, rt, prim, u, v, t):
             t[i] = rt[i]
 
 
+def ray_path(path=None):
+    """The ray-casting path to use: ``path``, else ``$PRT_RAYS``, else ``packet``."""
+    name = path if path is not None else (os.environ.get("PRT_RAYS") or PATHS[0])
+    if name not in PATHS:
+        raise PrtError(f"PRT_RAYS must be one of {', '.join(PATHS)}, got {name!r}")
+    return name
+
+
+class _PacketPath:
+    """Embree packets from a GIL-free numba kernel (:mod:`prt.geometry.embree`)."""
+
+    def __init__(self, vertices, faces):
+        from prt.geometry import embree
+
+        self._embree = embree
+        self._scene = embree.Scene(vertices, faces)
+
+    def occluded(self, o, d, dists, out):
+        tfar = np.empty(0, np.float32) if dists is None else dists
+        self._embree.occluded_kernel(self._scene.handle, o, d, tfar, out)
+
+    def intersect(self, o, d, prim, u, v, t):
+        self._embree.intersect_kernel(self._scene.handle, o, d, prim, u, v, t)
+
+
+class _EmbreexPath:
+    """embreex's ``run``: one single-ray Embree call per ray."""
+
+    def __init__(self, vertices, faces):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self._scene = rtcore_scene.EmbreeScene()
+        # keep a reference: the Embree buffers point into these arrays
+        self._mesh = TriangleMesh(self._scene, vertices, faces)
+        # embreex commits (builds the BVH) on the first run(); do it here, once, so that
+        # threads never race to commit the same scene
+        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
+                        query="OCCLUDED")
+
+    def occluded(self, o, d, dists, out):
+        r = self._scene.run(o, d, dists=dists, query="OCCLUDED")
+        out[:] = r == 0  # embreex: 0 blocked, -1 free
+
+    def intersect(self, o, d, prim, u, v, t):
+        r = self._scene.run(o, d, output=1)
+        _copy_hits_kernel(r["primID"], r["u"], r["v"], r["tfar"], prim, u, v, t)
+
+
+_PATH_CLASSES = {"packet": _PacketPath, "embreex": _EmbreexPath}
+
+
 def default_threads():
     """Number of worker threads: the CPUs this process may run on."""
     try:
@@ -77,32 +145,31 @@ class RayScene:
     vertices : (V, 3) float, world units
     faces : (F, 3) int, indices into vertices
     threads : int, optional, worker threads for large queries (default: all CPUs)
+    path : str, optional, ``packet`` or ``embreex`` (default: :func:`ray_path`)
     """
 
-    def __init__(self, vertices, faces, threads=None):
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
-
+    def __init__(self, vertices, faces, threads=None, path=None):
+        self.path = ray_path(path)
         v = np.asarray(vertices)
         f = np.asarray(faces)
         if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
             raise PrtError(f"ray scene vertices must have shape (V, 3), V > 0, got {v.shape}")
         if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
             raise PrtError(f"ray scene faces must have shape (F, 3), F > 0, got {f.shape}")
-        if not np.all(np.isfinite(v)):
-            raise PrtError("ray scene vertices contain NaN/Inf")
+        if not np.issubdtype(v.dtype, np.number) or np.iscomplexobj(v):
+            raise PrtError(f"ray scene vertices must be real numbers, got {v.dtype}")
+        if v.shape[0] > np.iinfo(np.int32).max:
+            raise PrtError(f"ray scene has {v.shape[0]} vertices, more than Embree's "
+                           f"32-bit indices address")
+        with np.errstate(over="ignore", invalid="ignore"):
+            v32 = np.ascontiguousarray(v, dtype=np.float32)
+        # after the cast: a finite float64 beyond float32's range becomes inf
+        if not np.all(np.isfinite(v32)):
+            raise PrtError("ray scene vertices contain NaN/Inf (or values beyond float32)")
         if not np.issubdtype(f.dtype, np.integer) or f.min() < 0 or f.max() >= v.shape[0]:
             raise PrtError(f"ray scene faces must be integer indices in [0, {v.shape[0]})")
         self.n_faces = int(f.shape[0])
-        self._vertices = np.ascontiguousarray(v, dtype=np.float32)
-        self._faces = np.ascontiguousarray(f, dtype=np.int32)
-        self._scene = rtcore_scene.EmbreeScene()
-        # keep a reference: the Embree buffers point into these arrays
-        self._mesh = TriangleMesh(self._scene, self._vertices, self._faces)
-        # embreex commits (builds the BVH) on the first run(); do it here, once, so that
-        # threads never race to commit the same scene
-        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32),
-                        query="OCCLUDED")
+        self._paths = _PATH_CLASSES[self.path](v32, np.ascontiguousarray(f, dtype=np.int32))
         self.threads = default_threads() if threads is None else max(1, int(threads))
         self._pool = None
 
@@ -115,10 +182,20 @@ class RayScene:
         if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
             raise PrtError(f"ray origins and directions must both have shape (N, 3), "
                            f"got {o.shape} and {d.shape}")
-        o = np.ascontiguousarray(o, dtype=np.float32)
-        d = np.ascontiguousarray(d, dtype=np.float32)
+        if not (np.issubdtype(o.dtype, np.number) and np.issubdtype(d.dtype, np.number)) or (
+                np.iscomplexobj(o) or np.iscomplexobj(d)):
+            raise PrtError(f"ray origins and directions must be real numbers, got "
+                           f"{o.dtype} and {d.dtype}")
+        with np.errstate(over="ignore", invalid="ignore"):
+            o = np.ascontiguousarray(o, dtype=np.float32)
+            d = np.ascontiguousarray(d, dtype=np.float32)
         if not (np.all(np.isfinite(o)) and np.all(np.isfinite(d))):
-            raise PrtError("ray origins or directions contain NaN/Inf")
+            raise PrtError("ray origins or directions contain NaN/Inf (or values beyond "
+                           "float32)")
+        zero = np.flatnonzero(~np.any(d != 0, axis=1))
+        if zero.size:
+            raise PrtError(f"ray directions must be non-zero: {zero.size} rays have "
+                           f"direction (0, 0, 0), the first is ray {zero[0]}")
         return o, d
 
     def _map(self, fn, n, parallel):
@@ -158,16 +235,19 @@ class RayScene:
         dists = None
         if tfar is not None:
             # a writable copy: embreex refuses read-only buffers
-            dists = np.array(np.broadcast_to(np.asarray(tfar, dtype=np.float32), (n,)))
+            try:
+                dists = np.array(np.broadcast_to(np.asarray(tfar, dtype=np.float32), (n,)))
+            except (TypeError, ValueError):
+                raise PrtError(f"tfar must be a number or an array of shape ({n},), got "
+                               f"{np.shape(tfar)}") from None
             if np.any(np.isnan(dists)) or np.any(dists < 0):
                 raise PrtError("tfar must be non-negative and not NaN")
         out = np.empty(n, dtype=bool)
 
         def run(s, e):
             if e > s:
-                r = self._scene.run(o[s:e], d[s:e], dists=None if dists is None
-                                    else dists[s:e], query="OCCLUDED")
-                out[s:e] = r == 0  # embreex: 0 blocked, -1 free
+                self._paths.occluded(o[s:e], d[s:e], None if dists is None else dists[s:e],
+                                     out[s:e])
 
         self._map(run, n, parallel)
         return out
@@ -193,9 +273,7 @@ class RayScene:
 
         def run(s, e):
             if e > s:
-                r = self._scene.run(o[s:e], d[s:e], output=1)
-                _copy_hits_kernel(r["primID"], r["u"], r["v"], r["tfar"], prim[s:e],
-                                  u[s:e], v[s:e], t[s:e])
+                self._paths.intersect(o[s:e], d[s:e], prim[s:e], u[s:e], v[s:e], t[s:e])
 
         self._map(run, n, parallel)
         return Hits(prim, u, v, t)

@@ -1,0 +1,311 @@
+"""The ctypes binding of Embree 4's packet interface: the library the embreex wheel ships.
+
+embreex casts one ray per ``rtcOccluded1`` / ``rtcIntersect1`` call from a Cython loop;
+this module hands Embree packets of :data:`WIDTH` rays (``rtcOccluded16`` /
+``rtcIntersect16``) from a numba kernel that holds no GIL, so every thread of a query
+runs Embree on its own core. Rays are packed in the order given: a vertex's rays are
+consecutive, so a packet shares one origin and Embree traverses it as a bundle.
+
+The library is found next to the installed embreex package (``embreex.libs/`` on Linux,
+``embreex/.dylibs`` on macOS): the same file embreex links against, so a process holds
+one copy of Embree. It is loaded on first use; its version (``RTC_DEVICE_PROPERTY_VERSION``)
+must be 4.x with x >= :data:`MIN_MINOR`, and every symbol used must be present, or
+:func:`library` raises a one-line :class:`prt.errors.PrtError`. The kernels reach the C
+functions through numba ``ExternalFunction`` declarations whose addresses are registered
+with LLVM at load (``llvmlite.binding.add_symbol``), so they stay in numba's on-disk cache.
+
+Nothing here validates user input: :mod:`prt.geometry.raycast` does, before any call.
+
+Struct layouts (Embree 4 ``rtcore_ray.h``, SoA, K = :data:`WIDTH` lanes, one 32-bit word
+per lane and field, 64-byte aligned): ``RTCRay16`` is org_x, org_y, org_z, tnear, dir_x,
+dir_y, dir_z, time, tfar, mask, id, flags (words 0..12K); ``RTCHit16`` follows it in
+``RTCRayHit16`` with Ng_x, Ng_y, Ng_z, u, v, primID, geomID, instID[1], instPrimID[1]
+(words 12K..21K). An occluded ray comes back with tfar = -inf; a miss keeps
+geomID = ``RTC_INVALID_GEOMETRY_ID``. The valid mask is K int32 of -1 (active) or 0.
+"""
+
+import ctypes
+import glob
+import importlib.util
+import os
+import threading
+
+import numpy as np
+from numba import types
+
+from prt._jit import jit
+from prt.errors import PrtError
+
+#: Rays per OCCLUDED packet (``rtcOccluded16``, Embree's widest) and per INTERSECT packet
+#: (``rtcIntersect8``): the fastest of 4 / 8 / 16 for each query on the bunny (closest
+#: hits diverge sooner than any-hit rays, and the narrower packet wins there).
+WIDTH = 16
+INTERSECT_WIDTH = 8
+#: Oldest Embree 4 minor release whose ray structures match the layout above.
+MIN_MINOR = 3
+_INVALID_ID = 0xFFFFFFFF
+
+# enum values of rtcore_device.h, rtcore_common.h, rtcore_geometry.h, rtcore_buffer.h
+_PROPERTY_VERSION = 0
+_GEOMETRY_TYPE_TRIANGLE = 0
+_BUFFER_TYPE_INDEX = 0
+_BUFFER_TYPE_VERTEX = 1
+_FORMAT_UINT3 = 0x5003
+_FORMAT_FLOAT3 = 0x9003
+_ERRORS = {1: "unknown error", 2: "invalid argument", 3: "invalid operation",
+           4: "out of memory", 5: "unsupported CPU", 6: "cancelled", 7: "level zero error"}
+
+#: BVH build quality of every scene (``RTC_BUILD_QUALITY_*``): MEDIUM, Embree's default
+#: and embreex's, built with Embree's binned SAH. tools/bench.py (``embree-build``)
+#: measures LOW / MEDIUM / HIGH: on the bunny HIGH (spatial splits) takes several times
+#: longer to build and its faster traversal does not repay that even at 4096 rays per
+#: vertex; LOW builds faster but traces slower at every ray count that precomputes use.
+BUILD_QUALITY = 1
+#: Scene flags (``RTC_SCENE_FLAG_*``): none, as embreex, so both paths agree bit for bit
+#: (ROBUST would change answers on edges; COMPACT trades trace speed for memory).
+SCENE_FLAGS = 4
+#: Device configuration string (``rtcNewDevice``).
+DEVICE_CONFIG = None
+
+_vp = ctypes.c_void_p
+_u32 = ctypes.c_uint32
+_SIGNATURES = {  # name: (restype, argtypes)
+    "rtcNewDevice": (_vp, [ctypes.c_char_p]),
+    "rtcReleaseDevice": (None, [_vp]),
+    "rtcGetDeviceProperty": (ctypes.c_ssize_t, [_vp, ctypes.c_int]),
+    "rtcGetDeviceError": (ctypes.c_int, [_vp]),
+    "rtcGetDeviceLastErrorMessage": (ctypes.c_char_p, [_vp]),
+    "rtcNewScene": (_vp, [_vp]),
+    "rtcSetSceneBuildQuality": (None, [_vp, ctypes.c_int]),
+    "rtcSetSceneFlags": (None, [_vp, ctypes.c_int]),
+    "rtcCommitScene": (None, [_vp]),
+    "rtcReleaseScene": (None, [_vp]),
+    "rtcNewGeometry": (_vp, [_vp, ctypes.c_int]),
+    "rtcSetGeometryBuildQuality": (None, [_vp, ctypes.c_int]),
+    "rtcSetNewGeometryBuffer": (_vp, [_vp, ctypes.c_int, ctypes.c_uint, ctypes.c_int,
+                                      ctypes.c_size_t, ctypes.c_size_t]),
+    "rtcCommitGeometry": (None, [_vp]),
+    "rtcAttachGeometry": (_u32, [_vp, _vp]),
+    "rtcReleaseGeometry": (None, [_vp]),
+    "rtcOccluded16": (None, [_vp, _vp, _vp, _vp]),
+    "rtcIntersect8": (None, [_vp, _vp, _vp, _vp]),
+}
+#: The packet functions as the kernels see them: (valid, scene, rays, arguments = NULL).
+_occluded16 = types.ExternalFunction(
+    "rtcOccluded16", types.void(types.voidptr, types.voidptr, types.voidptr, types.voidptr))
+_intersect8 = types.ExternalFunction(
+    "rtcIntersect8", types.void(types.voidptr, types.voidptr, types.voidptr, types.voidptr))
+
+_LOCK = threading.Lock()
+_STATE = {}  # "lib": the CDLL; "device": (pid, handle); "version": int
+
+
+def library_path():
+    """Path of the Embree 4 shared library inside the installed embreex wheel."""
+    spec = importlib.util.find_spec("embreex")
+    if spec is None or not spec.submodule_search_locations:
+        raise PrtError("Embree not found: the embreex package is not installed")
+    pkg = list(spec.submodule_search_locations)[0]
+    site = os.path.dirname(pkg)
+    patterns = [os.path.join(site, "embreex.libs", "libembree4*.so*"),
+                os.path.join(pkg, ".dylibs", "libembree4*.dylib"),
+                os.path.join(site, "embreex.libs", "embree4*.dll")]
+    for pattern in patterns:
+        found = sorted(glob.glob(pattern))
+        if found:
+            return found[0]
+    raise PrtError(f"Embree not found: no libembree4 library beside embreex in {site}")
+
+
+def library():
+    """The loaded Embree library (ctypes.CDLL), checked and with its symbols registered.
+
+    Raises PrtError when the library cannot be loaded, is not Embree 4.MIN_MINOR or
+    later, or lacks a function this module calls.
+    """
+    with _LOCK:
+        lib = _STATE.get("lib")
+        if lib is not None:
+            return lib
+        path = library_path()
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError as e:
+            raise PrtError(f"Embree library {path} cannot be loaded: {e}") from None
+        for name, (res, args) in _SIGNATURES.items():
+            try:
+                fn = getattr(lib, name)
+            except AttributeError:
+                raise PrtError(f"Embree library {path} lacks {name}") from None
+            fn.restype, fn.argtypes = res, args
+        _STATE["lib"] = lib
+        version = lib.rtcGetDeviceProperty(_device_locked(), _PROPERTY_VERSION)
+        if version // 10000 != 4 or (version // 100) % 100 < MIN_MINOR:
+            del _STATE["lib"]
+            raise PrtError(f"Embree library {path} is version {_dotted(version)}; prt "
+                           f"needs 4.{MIN_MINOR} or later in the 4.x series")
+        _STATE["version"] = version
+        import llvmlite.binding as llvm
+
+        for name in ("rtcOccluded16", "rtcIntersect8"):
+            llvm.add_symbol(name, ctypes.cast(getattr(lib, name), _vp).value)
+        return lib
+
+
+def version():
+    """Embree's version as a string, e.g. ``'4.4.0'``."""
+    library()
+    return _dotted(_STATE["version"])
+
+
+def _dotted(v):
+    return f"{v // 10000}.{(v // 100) % 100}.{v % 100}"
+
+
+def _device_locked():
+    """This process's Embree device (a forked child makes its own); _LOCK held."""
+    pid, dev = _STATE.get("device", (None, None))
+    if pid != os.getpid():
+        dev = _STATE["lib"].rtcNewDevice(DEVICE_CONFIG)
+        if not dev:
+            raise PrtError("Embree cannot create a device (unsupported CPU?)")
+        _STATE["device"] = (os.getpid(), dev)
+    return dev
+
+
+def _check(lib, dev, what):
+    code = lib.rtcGetDeviceError(dev)
+    if code:
+        msg = lib.rtcGetDeviceLastErrorMessage(dev) or b""
+        raise PrtError(f"Embree failed to {what}: {_ERRORS.get(code, code)}"
+                       + (f" ({msg.decode(errors='replace')})" if msg else ""))
+
+
+class Scene:
+    """A committed Embree scene of one triangle mesh (its BVH), released on collection.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float32 C-contiguous, finite
+    faces : (F, 3) uint32 or int32 C-contiguous, F > 0, every index in [0, V)
+
+    The arrays are copied into Embree's own buffers: the scene does not keep them.
+    ``handle`` is the RTCScene pointer (int) the kernels take.
+    """
+
+    def __init__(self, vertices, faces):
+        lib = library()
+        with _LOCK:
+            dev = _device_locked()
+        self._lib = lib
+        self.handle = None
+        scene = lib.rtcNewScene(dev)
+        _check(lib, dev, "create a scene")
+        try:
+            lib.rtcSetSceneFlags(scene, SCENE_FLAGS)
+            lib.rtcSetSceneBuildQuality(scene, BUILD_QUALITY)
+            geom = lib.rtcNewGeometry(dev, _GEOMETRY_TYPE_TRIANGLE)
+            _check(lib, dev, "create a triangle geometry")
+            try:
+                lib.rtcSetGeometryBuildQuality(geom, BUILD_QUALITY)
+                for kind, fmt, arr in ((_BUFFER_TYPE_VERTEX, _FORMAT_FLOAT3, vertices),
+                                       (_BUFFER_TYPE_INDEX, _FORMAT_UINT3, faces)):
+                    # Embree allocates (and pads) the buffer; copy the rows in
+                    ptr = lib.rtcSetNewGeometryBuffer(geom, kind, 0, fmt, 12, arr.shape[0])
+                    _check(lib, dev, f"allocate {arr.shape[0]} {'vertices' if kind else 'faces'}")
+                    ctypes.memmove(ptr, arr.ctypes.data, arr.nbytes)
+                lib.rtcCommitGeometry(geom)
+                lib.rtcAttachGeometry(scene, geom)
+            finally:
+                lib.rtcReleaseGeometry(geom)  # the scene holds its own reference
+            lib.rtcCommitScene(scene)  # builds the BVH (on every core, through TBB)
+            _check(lib, dev, "build the BVH")
+        except BaseException:
+            lib.rtcReleaseScene(scene)
+            raise
+        self.handle = scene
+
+    def __del__(self):
+        if getattr(self, "handle", None):
+            self._lib.rtcReleaseScene(self.handle)
+            self.handle = None
+
+
+@jit
+def _packet(K, s, o, d, tfar, buf, valid):
+    """Fill the SoA packet ``buf`` (21 K float32 words, 64-byte aligned) with rays
+    s..s+K-1 (lanes past the last ray inactive); hit primID/geomID/instID invalid."""
+    w = buf.view(np.uint32)
+    for k in range(K):
+        r = s + k
+        if r < o.shape[0]:
+            valid[k] = -1
+            buf[k] = o[r, 0]
+            buf[K + k] = o[r, 1]
+            buf[2 * K + k] = o[r, 2]
+            buf[4 * K + k] = d[r, 0]
+            buf[5 * K + k] = d[r, 1]
+            buf[6 * K + k] = d[r, 2]
+            buf[8 * K + k] = tfar[r] if tfar.shape[0] > 0 else np.inf
+        else:
+            valid[k] = 0
+            for f in (0, 1, 2, 5, 6, 8):
+                buf[f * K + k] = 0.0
+            buf[4 * K + k] = 1.0  # an inactive lane still holds a finite ray
+        buf[3 * K + k] = 0.0  # tnear = 0, as embreex: callers offset their origins
+        buf[7 * K + k] = 0.0  # time
+        w[9 * K + k] = _INVALID_ID  # mask: every geometry
+        w[10 * K + k] = k  # id
+        w[11 * K + k] = 0  # flags
+        w[17 * K + k] = _INVALID_ID  # primID
+        w[18 * K + k] = _INVALID_ID  # geomID
+        w[19 * K + k] = _INVALID_ID  # instID[0]
+
+
+@jit
+def _workspace(K):
+    """Per-call (so per-thread) buffers: a 64-byte aligned packet of K lanes (numba
+    aligns arrays to 16 bytes only) and its valid mask."""
+    raw = np.empty(21 * K + 16, dtype=np.float32)
+    skip = ((64 - raw.ctypes.data % 64) % 64) // 4
+    return raw[skip:skip + 21 * K], np.empty(K, dtype=np.int32)
+
+
+@jit
+def occluded_kernel(scene, o, d, tfar, out):
+    """out[r] = True where ray r (o, d (N, 3) float32, tfar (N,) float32 or empty for
+    unbounded) hits a triangle of ``scene`` (RTCScene pointer) with 0 <= t < tfar."""
+    K = WIDTH
+    n = o.shape[0]
+    buf, valid = _workspace(K)
+    for s in range(0, n, K):
+        _packet(K, s, o, d, tfar, buf, valid)
+        _occluded16(valid.ctypes, scene, buf.ctypes, 0)
+        for k in range(min(K, n - s)):
+            out[s + k] = buf[8 * K + k] == -np.inf
+
+
+@jit
+def intersect_kernel(scene, o, d, prim, u, v, t):
+    """Closest hit (t >= 0) of each ray (o, d (N, 3) float32) against ``scene``: prim
+    (N,) int32 (-1 for a miss), u, v, t (N,) float32 (0, 0, inf at a miss)."""
+    K = INTERSECT_WIDTH
+    n = o.shape[0]
+    buf, valid = _workspace(K)
+    w = buf.view(np.uint32)
+    none = np.empty(0, dtype=np.float32)
+    for s in range(0, n, K):
+        _packet(K, s, o, d, none, buf, valid)
+        _intersect8(valid.ctypes, scene, buf.ctypes, 0)
+        for k in range(min(K, n - s)):
+            r = s + k
+            if w[18 * K + k] == _INVALID_ID:
+                prim[r] = -1
+                u[r] = 0.0
+                v[r] = 0.0
+                t[r] = np.inf
+            else:
+                prim[r] = np.int32(w[17 * K + k])
+                u[r] = buf[15 * K + k]
+                v[r] = buf[16 * K + k]
+                t[r] = buf[8 * K + k]
