@@ -9,12 +9,19 @@ Stages (issue 7):
   baseline: writing the same (N, C) float64 output array (the memory floor of the call).
 * ``project`` — lighting projection (``prt.lighting.envmap.project``) of 1024x512 and 4096x2048
   lat-long maps at orders 3, 5, 10, in ms; baseline: one streaming read of the pixels.
+* ``rays`` — Embree ray casting through ``prt.geometry.raycast.RayScene`` (issue 18): the
+  packet path (``PRT_RAYS=packet``, the default) against embreex's
+  (``PRT_RAYS=embreex``) on the same rays (the precompute's own per-vertex directions and
+  origins, ``prt.transfer.plan.vertex_rays``, from a run of bunny vertices), OCCLUDED and
+  INTERSECT, at 64, 256 and 4096 rays per vertex, paired run by run; and the BVH build
+  quality (LOW / MEDIUM / HIGH): build time beside the packet OCCLUDED rate at 64 and 4096
+  rays per vertex (each record holds the implied build + trace time of a whole precompute).
 * ``precompute`` — shadowed and interreflected (2 bounces) transfer
   (``prt.transfer.compute.compute``) on the full-resolution Stanford bunny at 256 samples
-  per vertex, in rays/s, beside raw embreex OCCLUDED and INTERSECT throughput on the same
-  rays (the precompute's own per-vertex directions and ray origins,
-  ``prt.transfer.plan.vertex_rays``), cast from the same number of threads, in the same
-  run.
+  per vertex, in rays/s: the raw packet rate against raw embreex, the precompute against
+  the raw packet OCCLUDED / INTERSECT rate on the same rays (the precompute's own
+  directions and origins), and the precompute against itself with ``PRT_RAYS=embreex``
+  (what prt did before issue 18), all from the same number of threads, paired.
 * ``shade`` — ``prt.shading.shade.shade`` at 100k and 1M vertices, order 5, scalar and
   per-channel transfer, float32 and float16, on the plain array and on its packed form
   (``prt.shading.shade.prepare``, what a relit frame uses): ms per frame and bytes/s over the
@@ -68,7 +75,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FULL_BUNNY = ROOT.parent / "shared" / "data" / "meshes" / "stanford-bunny.obj"
 SCENE_BUNNY = ROOT / "scenes" / "meshes" / "bunny.ply"
-STAGES = ("compile", "sh", "project", "precompute", "shade", "relight", "glossy",
+STAGES = ("compile", "sh", "project", "rays", "precompute", "shade", "relight", "glossy",
           "distributed")
 
 
@@ -97,7 +104,8 @@ def paired(base_fn, fn, repeat):
     On a shared machine load comes and goes over seconds; a ratio taken within each
     back-to-back pair cancels most of it, so the figure is the median of the pair ratios
     (base time / fn time: > 1 means fn is faster), not the ratio of two medians taken
-    minutes apart. Returns (base_median_s, fn_median_s, fn_first_s, fn_runs, ratio).
+    minutes apart. Returns (base_median_s, fn_median_s, fn_first_s, fn_runs, ratio,
+    pair_ratios); the spread of ``pair_ratios`` is the noise of ``ratio``.
     """
     base_fn()
     t0 = time.perf_counter()
@@ -112,8 +120,9 @@ def paired(base_fn, fn, repeat):
         t2 = time.perf_counter()
         base_runs.append(t1 - t0)
         runs.append(t2 - t1)
-    ratio = statistics.median(b / r for b, r in zip(base_runs, runs, strict=True))
-    return statistics.median(base_runs), statistics.median(runs), first, runs, ratio
+    ratios = [b / r for b, r in zip(base_runs, runs, strict=True)]
+    return (statistics.median(base_runs), statistics.median(runs), first, runs,
+            statistics.median(ratios), ratios)
 
 
 class Report:
@@ -131,6 +140,9 @@ class Report:
             rec["ratio"] = float(value / baseline if higher_is_better else baseline / value)
             if extra.get("pair_ratio") is not None:
                 rec["ratio"] = float(extra.pop("pair_ratio"))  # median of paired runs
+            spread = extra.pop("pair_ratios", None)
+            if spread:
+                rec["ratio_min"], rec["ratio_max"] = float(min(spread)), float(max(spread))
         if median_s is not None:
             rec["median_s"] = median_s
             rec["runs"] = len(runs) if runs else None
@@ -141,6 +153,8 @@ class Report:
         rec.update(extra)
         self.records.append(rec)
         ratio = f"  ratio {rec['ratio']:.2f} vs {baseline_name}" if "ratio" in rec else ""
+        if "ratio_min" in rec:
+            ratio += f" (pairs {rec['ratio_min']:.2f}-{rec['ratio_max']:.2f})"
         print(f"  {stage:10s} {case:42s} {fmt(value):>10s} {unit}{ratio}", flush=True)
 
 
@@ -260,27 +274,6 @@ def bench_project(rep, quick, repeat):
                     "np.sum(pixels)", med, first, runs, higher_is_better=False)
 
 
-def _embree_scene(vertices, faces):
-    from embreex import rtcore_scene
-    from embreex.mesh_construction import TriangleMesh
-
-    scene = rtcore_scene.EmbreeScene()
-    TriangleMesh(scene, np.ascontiguousarray(vertices[faces], dtype=np.float32))
-    return scene
-
-
-def _cast(scene, origins, dirs, query, threads, chunk=1 << 16):
-    """Raw embreex: ``scene.run`` over chunks from ``threads`` threads (embreex drops the GIL)."""
-    def work(s):
-        o, d = origins[s:s + chunk], dirs[s:s + chunk]
-        if query == "OCCLUDED":
-            return scene.run(o, d, query="OCCLUDED")
-        return scene.run(o, d, output=1)
-
-    with ThreadPoolExecutor(threads) as pool:
-        list(pool.map(work, range(0, len(origins), chunk)))
-
-
 def _bunny(quick):
     """The Stanford bunny as a transfer input: full resolution from shared/data when it is
     there (the decimated scene mesh in --quick mode or without it), cleaned, smooth normals.
@@ -298,8 +291,75 @@ def _bunny(quick):
     return path, m
 
 
+def _query(scene, query, origins, dirs):
+    """One query through the adapter (its own thread pool, all threads), on rays the
+    precompute made (C-contiguous float32: no validation pass)."""
+    if query == "OCCLUDED":
+        return scene.occluded(origins, dirs, validate=False)
+    return scene.intersect(origins, dirs, validate=False)
+
+
+def bench_rays(rep, quick, repeat):
+    """The packet path against embreex's on the same rays (the precompute's own, from a
+    run of bunny vertices), OCCLUDED and INTERSECT, at 64, 256 and 4096 rays per vertex;
+    then the BVH build quality: build time against trace rate at 64 and 4096."""
+    from prt.geometry import embree
+    from prt.geometry.raycast import RayScene, default_threads
+    from prt.transfer import plan
+
+    path, bunny = _bunny(quick)
+    V, threads = len(bunny.positions), default_threads()
+    budget = (1 << 20) if quick else (1 << 22)  # rays per case
+    scenes = {p: RayScene(bunny.positions, bunny.faces, path=p) for p in ("embreex", "packet")}
+    rays = {}
+    for S in (64, 256, 4096):
+        nv = min(V, max(1, budget // S))
+        rays[S] = plan.vertex_rays(bunny, 0, nv, S, seed=0)
+        for query in ("OCCLUDED", "INTERSECT"):
+            o, d = rays[S]
+            base, med, first, runs, ratio, pr = paired(
+                lambda q=query, o=o, d=d: _query(scenes["embreex"], q, o, d),
+                lambda q=query, o=o, d=d: _query(scenes["packet"], q, o, d), repeat)
+            rep.add("rays", f"packet {query}, {S} rays/vertex ({path.name}, {nv} vertices)",
+                    len(o) / med, "rays/s", len(o) / base, "embreex (paired runs)", med,
+                    first, runs, pair_ratio=ratio, pair_ratios=pr, threads=threads,
+                    rays=len(o), rays_per_vertex=S)
+    # BVH build quality: build seconds and occlusion rays/s of each, traced like the
+    # packet path (one kernel call per piece, a thread each)
+    v32 = np.ascontiguousarray(bunny.positions, np.float32)
+    f32 = np.ascontiguousarray(bunny.faces, np.int32)
+    none = np.empty(0, np.float32)
+    pool = ThreadPoolExecutor(threads)
+    for q, qname in ((0, "LOW"), (1, "MEDIUM"), (2, "HIGH")):
+        build, first, runs = timed(lambda q=q: embree.Scene(v32, f32, quality=q), repeat)
+        rep.add("rays", f"BVH build, quality {qname} ({path.name}, F={len(f32)})",
+                build * 1e3, "ms", median_s=build, first_s=first, runs=runs,
+                higher_is_better=False)
+        scene = embree.Scene(v32, f32, quality=q)
+        for S in (64, 4096):
+            o, d = rays[S]
+            out = np.empty(len(o), bool)
+            step = -(-len(o) // (4 * threads))
+
+            def trace(o=o, d=d, out=out, step=step, scene=scene):
+                list(pool.map(lambda s: embree.occluded_kernel(
+                    scene.handle, o[s:s + step], d[s:s + step], none, out[s:s + step]),
+                    range(0, len(o), step)))
+
+            med, first, runs = timed(trace, repeat)
+            # what a whole precompute of V vertices at S rays would spend: build + trace
+            total = build + V * S * med / len(o)
+            rep.add("rays", f"BVH quality {qname}: OCCLUDED, {S} rays/vertex", len(o) / med,
+                    "rays/s", median_s=med, first_s=first, runs=runs,
+                    precompute_estimate_s=total, build_s=build)
+    pool.shutdown()
+
+
 def bench_precompute(rep, quick, repeat):
-    from prt.geometry.raycast import default_threads
+    """Shadowed and interreflected precompute rays/s against the packet path's raw rate
+    on the same rays, and against the precompute through embreex (PRT_RAYS=embreex,
+    what prt did before the packet path), both paired run by run."""
+    from prt.geometry.raycast import RayScene, default_threads
     from prt.settings import TransferSettings
     from prt.transfer import plan
     from prt.transfer.compute import compute
@@ -311,22 +371,44 @@ def bench_precompute(rep, quick, repeat):
     # The exact float32 rays the precompute casts (same directions, same origin offsets).
     origins, dirs = plan.vertex_rays(bunny, 0, V, samples, seed=0)
     n_rays = len(origins)
-    emb = _embree_scene(bunny.positions, bunny.faces)
+    scenes = {p: RayScene(bunny.positions, bunny.faces, threads=threads, path=p)
+              for p in ("embreex", "packet")}
     name = f"{path.name}, V={V}, {samples} rays/vertex"
     runs = max(3, repeat // 2)  # each run is seconds long
-    queries = {"shadowed": ("OCCLUDED", "raw OCCLUDED"),
-               "interreflected": ("INTERSECT", "raw INTERSECT")}
-    for mode, (query, base_name) in queries.items():
+    queries = {"shadowed": "OCCLUDED", "interreflected": "INTERSECT"}
+
+    def run_with(ray_path, settings):
+        old = os.environ.get("PRT_RAYS")
+        os.environ["PRT_RAYS"] = ray_path
+        try:
+            return compute(bunny, settings, threads=threads)
+        finally:
+            if old is None:
+                del os.environ["PRT_RAYS"]
+            else:
+                os.environ["PRT_RAYS"] = old
+
+    for mode, query in queries.items():
         settings = TransferSettings(order=5, mode=mode, samples=samples, seed=0,
                                     bounces=2 if mode == "interreflected" else None)
-        raw, med, first, rr, ratio = paired(
-            lambda q=query: _cast(emb, origins, dirs, q, threads),
-            lambda s=settings: compute(bunny, s, threads=threads), runs)
-        rep.add("precompute", f"raw embreex {query} ({name})", n_rays / raw, "rays/s",
-                median_s=raw)
+        emb, raw, _, _, raw_ratio, pr = paired(
+            lambda q=query: _query(scenes["embreex"], q, origins, dirs),
+            lambda q=query: _query(scenes["packet"], q, origins, dirs), runs)
+        rep.add("precompute", f"raw packet {query} ({name})", n_rays / raw, "rays/s",
+                n_rays / emb, "raw embreex (paired runs)", raw, pair_ratio=raw_ratio,
+                pair_ratios=pr)
+        raw, med, first, rr, ratio, pr = paired(
+            lambda q=query: _query(scenes["packet"], q, origins, dirs),
+            lambda s=settings: run_with("packet", s), runs)
         rep.add("precompute", f"{mode} order 5 ({name})", n_rays / med, "rays/s",
-                n_rays / raw, base_name + " (paired runs)", med, first, rr, vertices=V,
-                rays=n_rays, pair_ratio=ratio)
+                n_rays / raw, f"raw packet {query} (paired runs)", med, first, rr,
+                vertices=V, rays=n_rays, pair_ratio=ratio, pair_ratios=pr)
+        old, med, first, rr, ratio, pr = paired(
+            lambda s=settings: run_with("embreex", s),
+            lambda s=settings: run_with("packet", s), runs)
+        rep.add("precompute", f"{mode} order 5, packet vs embreex path ({name})",
+                n_rays / med, "rays/s", n_rays / old, "same precompute, PRT_RAYS=embreex",
+                med, first, rr, pair_ratio=ratio, pair_ratios=pr)
 
 
 class _StreamRead:
@@ -376,7 +458,7 @@ def bench_shade(rep, quick, repeat):
                 for form, X in (("plain", T), ("packed", P)):
                     nbytes = shade.transfer_bytes(X)
                     words = _words(X if form == "plain" else X.data)
-                    bmed, med, first, runs, ratio = paired(
+                    bmed, med, first, runs, ratio, _ = paired(
                         lambda w=words: stream(w),
                         lambda X=X, a=albedo, o=out: shade.shade(X, light, a, o), repeat)
                     case = f"{name} {form}"

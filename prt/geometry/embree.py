@@ -56,16 +56,18 @@ _ERRORS = {1: "unknown error", 2: "invalid argument", 3: "invalid operation",
            4: "out of memory", 5: "unsupported CPU", 6: "cancelled", 7: "level zero error"}
 
 #: BVH build quality of every scene (``RTC_BUILD_QUALITY_*``): MEDIUM, Embree's default
-#: and embreex's, built with Embree's binned SAH. tools/bench.py (``embree-build``)
-#: measures LOW / MEDIUM / HIGH: on the bunny HIGH (spatial splits) takes several times
-#: longer to build and its faster traversal does not repay that even at 4096 rays per
-#: vertex; LOW builds faster but traces slower at every ray count that precomputes use.
+#: and embreex's, so both paths build the same BVH (the same traversal order, so the same
+#: winner on exact ties). tools/bench.py (stage ``rays``) measures LOW / MEDIUM / HIGH on
+#: the bunny (69k faces): the build is tens of ms, under a tenth of the trace time of even a
+#: 64-rays-per-vertex precompute; LOW builds ~3x faster but traces ~15% slower at 64 and
+#: 4096 rays per vertex, a net loss at both; HIGH traces no faster than MEDIUM here.
 BUILD_QUALITY = 1
-#: Scene flags (``RTC_SCENE_FLAG_*``): none, as embreex, so both paths agree bit for bit
-#: (ROBUST would change answers on edges; COMPACT trades trace speed for memory).
+#: Scene flags (``RTC_SCENE_FLAG_*``): ROBUST (4), embreex's choice. It selects Embree's
+#: watertight triangle test: without it ~6% of rays aimed exactly at shared edges of a
+#: closed mesh pass between the two triangles (measured on an icosphere), at a gain of
+#: ~25% in rate. The precompute casts rays from vertices, whose directions sweep across
+#: edges: a leak there is light through a closed surface, not worth the speed.
 SCENE_FLAGS = 4
-#: Device configuration string (``rtcNewDevice``).
-DEVICE_CONFIG = None
 
 _vp = ctypes.c_void_p
 _u32 = ctypes.c_uint32
@@ -166,7 +168,7 @@ def _device_locked():
     """This process's Embree device (a forked child makes its own); _LOCK held."""
     pid, dev = _STATE.get("device", (None, None))
     if pid != os.getpid():
-        dev = _STATE["lib"].rtcNewDevice(DEVICE_CONFIG)
+        dev = _STATE["lib"].rtcNewDevice(None)  # default configuration, as embreex
         if not dev:
             raise PrtError("Embree cannot create a device (unsupported CPU?)")
         _STATE["device"] = (os.getpid(), dev)
@@ -188,12 +190,15 @@ class Scene:
     ----------
     vertices : (V, 3) float32 C-contiguous, finite
     faces : (F, 3) uint32 or int32 C-contiguous, F > 0, every index in [0, V)
+    quality : int, optional, ``RTC_BUILD_QUALITY_*`` (default :data:`BUILD_QUALITY`;
+        tools/bench.py compares the others)
 
     The arrays are copied into Embree's own buffers: the scene does not keep them.
     ``handle`` is the RTCScene pointer (int) the kernels take.
     """
 
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices, faces, quality=None):
+        quality = BUILD_QUALITY if quality is None else quality
         lib = library()
         with _LOCK:
             dev = _device_locked()
@@ -203,11 +208,11 @@ class Scene:
         _check(lib, dev, "create a scene")
         try:
             lib.rtcSetSceneFlags(scene, SCENE_FLAGS)
-            lib.rtcSetSceneBuildQuality(scene, BUILD_QUALITY)
+            lib.rtcSetSceneBuildQuality(scene, quality)
             geom = lib.rtcNewGeometry(dev, _GEOMETRY_TYPE_TRIANGLE)
             _check(lib, dev, "create a triangle geometry")
             try:
-                lib.rtcSetGeometryBuildQuality(geom, BUILD_QUALITY)
+                lib.rtcSetGeometryBuildQuality(geom, quality)
                 for kind, fmt, arr in ((_BUFFER_TYPE_VERTEX, _FORMAT_FLOAT3, vertices),
                                        (_BUFFER_TYPE_INDEX, _FORMAT_UINT3, faces)):
                     # Embree allocates (and pads) the buffer; copy the rows in

@@ -20,7 +20,7 @@ import threading
 import numpy as np
 
 from prt._jit import jit
-from prt.geometry.raycast import RayScene
+from prt.geometry.raycast import RayScene, ray_path
 from prt.transfer import glossy as glossy_kernels
 from prt.transfer.hits import gathering_hit
 from prt.transfer.sampler import sampler
@@ -31,17 +31,20 @@ _LOCAL = threading.local()  # per-thread workspace of the row kernel
 
 
 def ray_scene(geometry):
-    """The Embree scene of ``geometry``'s traced faces, built once per process.
+    """The Embree scene of ``geometry``'s traced faces, built once per process (and
+    ray-casting path, :func:`prt.geometry.raycast.ray_path`).
 
     Only the most recent geometry is kept: a process works on one precompute at a time,
     and an Embree scene of a large mesh holds hundreds of megabytes.
     """
+    key = (geometry.key, ray_path())  # PRT_RAYS may change between precomputes
     with _SCENES_LOCK:
-        scene = _SCENES.get(geometry.key)
+        scene = _SCENES.get(key)
         if scene is None:
             _SCENES.clear()
-            scene = RayScene(geometry.positions, geometry.traced_faces, threads=1)
-            _SCENES[geometry.key] = scene
+            scene = RayScene(geometry.positions, geometry.traced_faces, threads=1,
+                             path=key[1])
+            _SCENES[key] = scene
         return scene
 
 
