@@ -519,7 +519,7 @@ def bench_glossy(rep, quick, repeat):
 
     import numba
 
-    from prt.geometry.raycast import default_threads
+    from prt.geometry.raycast import RayScene, default_threads
     from prt.render.renderer import Renderer
     from prt.settings import TransferSettings
     from prt.shading.shade import prepare
@@ -533,19 +533,19 @@ def bench_glossy(rep, quick, repeat):
     samples = 64 if quick else 256
     threads = default_threads()
     origins, dirs = plan.vertex_rays(bunny, 0, V, samples, seed=0)
-    emb = _embree_scene(bunny.positions, bunny.faces)
+    scene = RayScene(bunny.positions, bunny.faces, threads=threads)  # the default path
     name = f"{path.name}, V={V}, {samples} rays/vertex"
     results = {}
     for mode, query in (("shadowed", "OCCLUDED"), ("interreflected", "INTERSECT")):
         st = TransferSettings(order=5, mode=mode, samples=samples, seed=0,
                               bounces=2 if mode == "interreflected" else None)
-        raw, med, first, rr, ratio = paired(
-            lambda q=query: _cast(emb, origins, dirs, q, threads),
+        raw, med, first, rr, ratio, pr = paired(
+            lambda q=query: _query(scene, q, origins, dirs),
             lambda s=st: results.__setitem__(s.mode, compute(bunny, s, threads=threads)),
             max(3, repeat // 2))
         rep.add("glossy", f"{mode} glossy order 5 ({name})", len(origins) / med, "rays/s",
-                len(origins) / raw, f"raw {query} on the same rays (paired runs)", med,
-                first, rr, pair_ratio=ratio)
+                len(origins) / raw, f"raw packet {query} on the same rays (paired runs)",
+                med, first, rr, pair_ratio=ratio, pair_ratios=pr)
         M = results[mode].coeffs.matrix
         rep.add("glossy", f"{mode} matrices ({M.shape[0]} x {'x'.join(map(str, M.shape[1:]))}"
                 f" float32)", M.nbytes / 2 ** 20, "MiB", higher_is_better=False,
@@ -575,7 +575,7 @@ def bench_glossy(rep, quick, repeat):
     G = T.data.matrix.shape[0]
     case = (f"{size}x{size}, bunny_glossy.toml V={len(mesh.positions)} (G={G} glossy), "
             f"order 5, 4 spp")
-    bmed, med, first, runs, ratio = paired(
+    bmed, med, first, runs, ratio, _ = paired(
         lambda: (stream(mwords), stream(pwords)), lambda: r.frame(light, out=buf), repeat)
     rep.add("glossy", f"relit frame, {case}", 1 / med, "frames/s", 1 / bmed,
             "reading matrices + pixel weights once (paired)", med, first, runs,
@@ -587,7 +587,7 @@ def bench_glossy(rep, quick, repeat):
     for what, fn, words in (
             ("transferred radiance M L", lambda: kind.transferred(T.data, light, LT), mwords),
             ("per-pixel BRDF sum", lambda: r._pixels.add(LT, buf), pwords)):
-        bmed, med, first, runs, ratio = paired(lambda w=words: stream(w), fn, repeat)
+        bmed, med, first, runs, ratio, _ = paired(lambda w=words: stream(w), fn, repeat)
         rep.add("glossy", f"{what}, {case}", med * 1e3, "ms", bmed * 1e3,
                 "streaming read of its bytes (paired)", med, first, runs,
                 higher_is_better=False, pair_ratio=ratio)

@@ -20,7 +20,7 @@ import threading
 import numpy as np
 
 from prt._jit import jit
-from prt.geometry.raycast import RayScene, ray_path
+from prt.geometry.raycast import Hits, RayScene, ray_path
 from prt.transfer import glossy as glossy_kernels
 from prt.transfer.hits import gathering_hit
 from prt.transfer.sampler import sampler
@@ -49,8 +49,8 @@ def ray_scene(geometry):
 
 
 def _cast(geometry, settings, lo, hi):
-    """The sampler, rays (O, D, frames R, sets J) and the chunk's glossy rows (local
-    int64 indices) of vertices lo..hi-1."""
+    """The sampler, rays (O, D in cast order, frames R, sets J) and the chunk's glossy
+    rows (local int64 indices) of vertices lo..hi-1."""
     smp = sampler(settings.samples, settings.order)
     glossy = geometry.glossy
     O, D, R, J = smp.rays(geometry.origins, geometry.normals, geometry.eps, lo, hi,
@@ -73,6 +73,7 @@ def shadowed_chunk(geometry, settings, lo, hi):
     the glossy ones ``"vis"`` (G_chunk, (2N-1)^2) (:mod:`prt.transfer.glossy`)."""
     smp, O, D, R, J, rows = _cast(geometry, settings, lo, hi)
     free = ~ray_scene(geometry).occluded(O, D, parallel=False, validate=False)
+    free = smp.to_base_order(free, J, geometry.glossy[lo:hi])
     return _project(smp, free, R, J, geometry, lo, hi, rows)
 
 
@@ -82,7 +83,11 @@ def interreflected_chunk(geometry, settings, lo, hi):
     lo..hi-1; for the glossy ones also ``vis`` and their gathering hits (``hptr``,
     ``hface``, ``hbary``, ``hdir``: :func:`prt.transfer.glossy.hits`)."""
     smp, O, D, R, J, rows = _cast(geometry, settings, lo, hi)
-    hits = ray_scene(geometry).intersect(O, D, parallel=False, validate=False)
+    cast = ray_scene(geometry).intersect(O, D, parallel=False, validate=False)
+    # back to base order: the projections and the rows sum in it (bit-identical results)
+    prim, u, v, t, D = (smp.to_base_order(x, J, geometry.glossy[lo:hi])
+                        for x in (cast.prim, cast.u, cast.v, cast.t, D))
+    hits = Hits(prim, u, v, t)
     out = _project(smp, hits.prim < 0, R, J, geometry, lo, hi, rows)
     V = geometry.positions.shape[0]
     slot = getattr(_LOCAL, "slot", None)

@@ -213,7 +213,8 @@ def vertex_rays(mesh, lo, hi, samples, seed=0):
     """The exact float32 rays the precompute casts for vertices lo..hi-1 (uniform over the
     hemisphere for the vertices of glossy objects, ``mesh.glossy``).
 
-    Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major, in world
+    Returns origins, directions ((hi-lo)*samples, 3) float32, vertex-major, each vertex's
+    rays in the order they are cast (:func:`prt.transfer.sampler.cast_order`), in world
     coordinates (the precompute itself traces a scene far from the origin about its
     centre, :func:`prt.geometry.rays.trace_origin`). Used by the benchmark to time raw
     Embree on the same rays.

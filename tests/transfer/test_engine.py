@@ -37,6 +37,20 @@ def test_same_seed_same_bytes_whatever_threads_or_chunks(scene, mode):
 
 
 @pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
+def test_both_ray_paths_give_the_same_bytes(scene, mode, monkeypatch):
+    """PRT_RAYS=packet and PRT_RAYS=embreex: the same transfer, bit for bit; the
+    per-process scene cache follows the variable (issue 18)."""
+    st = TransferSettings(order=3, mode=mode, samples=64, bounces=2, seed=4)
+    out = {}
+    for path in ("embreex", "packet"):
+        monkeypatch.setenv("PRT_RAYS", path)
+        out[path] = transfer.compute(scene, st, threads=2).coeffs
+        assert next(iter(estimators._SCENES.values())).path == path
+    assert out["packet"].tobytes() == out["embreex"].tobytes()
+    assert 0 < np.count_nonzero(out["packet"])
+
+
+@pytest.mark.parametrize("mode", ["shadowed", "interreflected"])
 def test_interrupted_run_resumes_to_identical_result(scene, mode, tmp_path):
     st = TransferSettings(order=3, mode=mode, samples=32, bounces=2, seed=4)
     kw = dict(chunk_rays=32 * 40)
@@ -83,12 +97,41 @@ def test_ray_offsets_scale_with_the_scene():
     assert np.all(eps >= 32 * spacing)
 
 
+def test_cast_order_is_a_coherent_permutation_undone_exactly():
+    """Rays are cast along a Morton curve of each base set (issue 18) and come back to
+    base order exactly: the directions of consecutive rays are far closer than in
+    lattice order, and ray b*S + c of vertex b is base direction cast[J[b], c] (the
+    uniform sets' own order for glossy vertices)."""
+    smp = sampler.Sampler(256, 3)
+    for base, cast in ((smp.base, smp.cast), (smp.ubase, smp.ucast)):
+        assert cast.shape == base.shape[:2]
+        assert all(np.array_equal(np.sort(c), np.arange(256)) for c in cast)
+        step = lambda d: np.mean(np.linalg.norm(np.diff(d, axis=0), axis=1))  # noqa: E731
+        lattice = np.mean([step(b) for b in base])
+        coherent = np.mean([step(b[c]) for b, c in zip(base, cast, strict=True)])
+        assert coherent < 0.25 * lattice
+    N = np.tile([0.0, 0.0, 1.0], (4, 1))
+    glossy = np.array([False, True, False, True])
+    O, D, R, J = smp.rays(np.zeros((4, 3)), N, np.zeros(4), 0, 4, 1, glossy)
+    back = smp.to_base_order(D, J, glossy)
+    for b in range(4):
+        base, cast = (smp.ubase, smp.ucast) if glossy[b] else (smp.base, smp.cast)
+        want = base[J[b]] @ R[b].T
+        np.testing.assert_allclose(back[b * 256:(b + 1) * 256], want, atol=1e-6)
+        np.testing.assert_allclose(D[b * 256:(b + 1) * 256], want[cast[J[b]]], atol=1e-6)
+    flags = np.arange(4 * 256) % 7 == 0
+    got = smp.to_base_order(flags, J, glossy)
+    for b in range(4):
+        cast = smp.ucast if glossy[b] else smp.cast
+        assert np.array_equal(got[b * 256 + cast[J[b]]], flags[b * 256:(b + 1) * 256])
+
+
 def test_kernels_match_their_python_versions(scene):
     smp = sampler.Sampler(8, 3)
     P, N = scene.positions, scene.normals
     eps = rays.ray_offsets(P)
     glossy = np.arange(P.shape[0]) % 2 == 0  # both kinds of vertex in the range
-    args = (P, N, eps, 3, 7, smp.base, smp.ubase, glossy, 5)
+    args = (P, N, eps, 3, 7, smp.base, smp.ubase, smp.cast, smp.ucast, glossy, 5)
     outs = [[np.empty((32, 3), np.float32), np.empty((32, 3), np.float32),
              np.empty((4, 3, 3)), np.empty(4, np.int64)] for _ in range(2)]
     sampler._rays_kernel(*args, *outs[0])
