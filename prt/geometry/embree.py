@@ -1,10 +1,12 @@
 """The ctypes binding of Embree 4's packet interface: the library the embreex wheel ships.
 
 embreex casts one ray per ``rtcOccluded1`` / ``rtcIntersect1`` call from a Cython loop;
-this module hands Embree packets of :data:`WIDTH` rays (``rtcOccluded16`` /
-``rtcIntersect16``) from a numba kernel that holds no GIL, so every thread of a query
-runs Embree on its own core. Rays are packed in the order given: a vertex's rays are
-consecutive, so a packet shares one origin and Embree traverses it as a bundle.
+this module hands Embree packets (``rtcOccluded16``, :data:`WIDTH` rays;
+``rtcIntersect8``, :data:`INTERSECT_WIDTH` rays) from numba kernels that hold no GIL,
+so every thread of a query runs Embree on its own core. Rays are packed in the order
+given: callers put rays of one origin and similar direction next to each other (the
+precompute casts each vertex's rays along a curve, :func:`prt.transfer.sampler.cast_order`)
+and Embree traverses each packet as a bundle.
 
 The library is found next to the installed embreex package (``embreex.libs/`` on Linux,
 ``embreex/.dylibs`` on macOS): the same file embreex links against, so a process holds
@@ -13,13 +15,16 @@ must be 4.x with x >= :data:`MIN_MINOR`, and every symbol used must be present, 
 :func:`library` raises a one-line :class:`prt.errors.PrtError`. The kernels reach the C
 functions through numba ``ExternalFunction`` declarations whose addresses are registered
 with LLVM at load (``llvmlite.binding.add_symbol``), so they stay in numba's on-disk cache.
+One Embree device serves each process (a forked child makes its own). Scenes are
+committed once and only read afterwards, which Embree allows from any number of threads;
+each kernel call has its own packet buffers.
 
 Nothing here validates user input: :mod:`prt.geometry.raycast` does, before any call.
 
-Struct layouts (Embree 4 ``rtcore_ray.h``, SoA, K = :data:`WIDTH` lanes, one 32-bit word
-per lane and field, 64-byte aligned): ``RTCRay16`` is org_x, org_y, org_z, tnear, dir_x,
-dir_y, dir_z, time, tfar, mask, id, flags (words 0..12K); ``RTCHit16`` follows it in
-``RTCRayHit16`` with Ng_x, Ng_y, Ng_z, u, v, primID, geomID, instID[1], instPrimID[1]
+Struct layouts (Embree 4 ``rtcore_ray.h``, SoA, K lanes, one 32-bit word per lane and
+field, 64-byte aligned): ``RTCRayK`` is org_x, org_y, org_z, tnear, dir_x,
+dir_y, dir_z, time, tfar, mask, id, flags (words 0..12K); ``RTCHitK`` follows it in
+``RTCRayHitK`` with Ng_x, Ng_y, Ng_z, u, v, primID, geomID, instID[1], instPrimID[1]
 (words 12K..21K). An occluded ray comes back with tfar = -inf; a miss keeps
 geomID = ``RTC_INVALID_GEOMETRY_ID``. The valid mask is K int32 of -1 (active) or 0.
 """
