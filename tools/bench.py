@@ -60,6 +60,7 @@ its figures are for smoke-testing, the README's come from a full run.
 """
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -98,26 +99,28 @@ def timed(fn, repeat):
     return statistics.median(runs), first, runs
 
 
-def paired(base_fn, fn, repeat):
+def paired(base_fn, fn, repeat, clock=time.perf_counter):
     """Time ``base_fn`` and ``fn`` alternately, ``repeat`` pairs after one warm-up each.
 
     On a shared machine load comes and goes over seconds; a ratio taken within each
     back-to-back pair cancels most of it, so the figure is the median of the pair ratios
     (base time / fn time: > 1 means fn is faster), not the ratio of two medians taken
     minutes apart. Returns (base_median_s, fn_median_s, fn_first_s, fn_runs, ratio,
-    pair_ratios); the spread of ``pair_ratios`` is the noise of ``ratio``.
+    pair_ratios); the spread of ``pair_ratios`` is the noise of ``ratio``. ``clock``
+    ``time.process_time`` measures CPU seconds of all threads instead of wall time:
+    blind to the slices other processes take, so steadier on a loaded machine.
     """
     base_fn()
-    t0 = time.perf_counter()
+    t0 = clock()
     fn()
-    first = time.perf_counter() - t0
+    first = clock() - t0
     base_runs, runs = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         base_fn()
-        t1 = time.perf_counter()
+        t1 = clock()
         fn()
-        t2 = time.perf_counter()
+        t2 = clock()
         base_runs.append(t1 - t0)
         runs.append(t2 - t1)
     ratios = [b / r for b, r in zip(base_runs, runs, strict=True)]
@@ -324,6 +327,14 @@ def bench_rays(rep, quick, repeat):
                     len(o) / med, "rays/s", len(o) / base, "embreex (paired runs)", med,
                     first, runs, pair_ratio=ratio, pair_ratios=pr, threads=threads,
                     rays=len(o), rays_per_vertex=S)
+            base, med, first, runs, ratio, pr = paired(
+                lambda q=query, o=o, d=d: _query(scenes["embreex"], q, o, d),
+                lambda q=query, o=o, d=d: _query(scenes["packet"], q, o, d), repeat,
+                clock=time.process_time)
+            rep.add("rays", f"packet {query}, {S} rays/vertex, per CPU second",
+                    len(o) / med, "rays/s", len(o) / base, "embreex (paired, CPU time)", med,
+                    first, runs, pair_ratio=ratio, pair_ratios=pr, rays=len(o),
+                    rays_per_vertex=S)
     # BVH build quality: build seconds and occlusion rays/s of each, traced like the
     # packet path (one kernel call per piece, a thread each)
     v32 = np.ascontiguousarray(bunny.positions, np.float32)
@@ -388,27 +399,30 @@ def bench_precompute(rep, quick, repeat):
             else:
                 os.environ["PRT_RAYS"] = old
 
-    for mode, query in queries.items():
+    for (mode, query), (clock, how) in itertools.product(
+            queries.items(), ((time.perf_counter, "paired runs"),
+                              (time.process_time, "paired, CPU time"))):
         settings = TransferSettings(order=5, mode=mode, samples=samples, seed=0,
                                     bounces=2 if mode == "interreflected" else None)
+        tag = "" if clock is time.perf_counter else ", per CPU second"
         emb, raw, _, _, raw_ratio, pr = paired(
             lambda q=query: _query(scenes["embreex"], q, origins, dirs),
-            lambda q=query: _query(scenes["packet"], q, origins, dirs), runs)
-        rep.add("precompute", f"raw packet {query} ({name})", n_rays / raw, "rays/s",
-                n_rays / emb, "raw embreex (paired runs)", raw, pair_ratio=raw_ratio,
+            lambda q=query: _query(scenes["packet"], q, origins, dirs), runs, clock)
+        rep.add("precompute", f"raw packet {query} ({name}){tag}", n_rays / raw, "rays/s",
+                n_rays / emb, f"raw embreex ({how})", raw, pair_ratio=raw_ratio,
                 pair_ratios=pr)
         raw, med, first, rr, ratio, pr = paired(
             lambda q=query: _query(scenes["packet"], q, origins, dirs),
-            lambda s=settings: run_with("packet", s), runs)
-        rep.add("precompute", f"{mode} order 5 ({name})", n_rays / med, "rays/s",
-                n_rays / raw, f"raw packet {query} (paired runs)", med, first, rr,
+            lambda s=settings: run_with("packet", s), runs, clock)
+        rep.add("precompute", f"{mode} order 5 ({name}){tag}", n_rays / med, "rays/s",
+                n_rays / raw, f"raw packet {query} ({how})", med, first, rr,
                 vertices=V, rays=n_rays, pair_ratio=ratio, pair_ratios=pr)
         old, med, first, rr, ratio, pr = paired(
             lambda s=settings: run_with("embreex", s),
-            lambda s=settings: run_with("packet", s), runs)
-        rep.add("precompute", f"{mode} order 5, packet vs embreex path ({name})",
-                n_rays / med, "rays/s", n_rays / old, "same precompute, PRT_RAYS=embreex",
-                med, first, rr, pair_ratio=ratio, pair_ratios=pr)
+            lambda s=settings: run_with("packet", s), runs, clock)
+        rep.add("precompute", f"{mode} order 5, packet vs embreex path ({name}){tag}",
+                n_rays / med, "rays/s", n_rays / old, f"same precompute, PRT_RAYS=embreex "
+                f"({how})", med, first, rr, pair_ratio=ratio, pair_ratios=pr)
 
 
 class _StreamRead:
@@ -628,7 +642,8 @@ def readme_table(records, meta):
              f"numpy {meta['numpy']}, numba {meta['numba']}, median of {meta['repeat']} runs "
              f"(precompute: {max(1, meta['repeat'] // 2)}), 1-minute load average "
              f"{meta['loadavg_start']} at the start, {meta['loadavg_end']} at the end*", "",
-             "| stage | case | figure | baseline (same run) | ratio |", "|---|---|---|---|---|"]
+             "| stage | case | figure | baseline (same run) | ratio (range over paired runs) |",
+             "|---|---|---|---|---|"]
     for r in records:
         if r["stage"] == "shade" and r["unit"] == "ms":
             continue  # the ms/frame figure is in the bytes/s row
@@ -637,6 +652,8 @@ def readme_table(records, meta):
             figure += f" ({r['ms_per_frame']:.2f} ms)"
         base = f"{fmt(r['baseline'])} {r['unit']}, {r['baseline_name']}" if "baseline" in r else ""
         ratio = f"{r['ratio']:.2f}" if "ratio" in r else ""
+        if "ratio_min" in r:  # the spread of the paired runs: the noise of the ratio
+            ratio += f" ({r['ratio_min']:.2f}–{r['ratio_max']:.2f})"
         lines.append(f"| {r['stage']} | {r['case']} | {figure} | {base} | {ratio} |")
     over = sorted(((r.get("first_call_overhead_s", 0.0), r["stage"]) for r in records),
                   reverse=True)
