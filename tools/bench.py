@@ -13,9 +13,10 @@ Stages (issue 7):
   packet path (``PRT_RAYS=packet``, the default) against embreex's
   (``PRT_RAYS=embreex``) on the same rays (the precompute's own per-vertex directions and
   origins, ``prt.transfer.plan.vertex_rays``, from a run of bunny vertices), OCCLUDED and
-  INTERSECT, at 64, 256 and 4096 rays per vertex, paired run by run; and the BVH build
-  quality (LOW / MEDIUM / HIGH): build time beside the packet OCCLUDED rate at 64 and 4096
-  rays per vertex (each record holds the implied build + trace time of a whole precompute).
+  INTERSECT, at 64, 256 and 4096 rays per vertex, paired run by run (wall and CPU time);
+  and the BVH build quality: LOW and HIGH against MEDIUM, build time and packet OCCLUDED
+  rate at 64 and 4096 rays per vertex, paired in CPU time (each trace record holds the
+  implied CPU seconds of a whole precompute, build + trace, for it and for MEDIUM).
 * ``precompute`` — shadowed and interreflected (2 bounces) transfer
   (``prt.transfer.compute.compute``) on the full-resolution Stanford bunny at 256 samples
   per vertex, in rays/s: the raw packet rate against raw embreex, the precompute against
@@ -335,34 +336,44 @@ def bench_rays(rep, quick, repeat):
                     len(o) / med, "rays/s", len(o) / base, "embreex (paired, CPU time)", med,
                     first, runs, pair_ratio=ratio, pair_ratios=pr, rays=len(o),
                     rays_per_vertex=S)
-    # BVH build quality: build seconds and occlusion rays/s of each, traced like the
-    # packet path (one kernel call per piece, a thread each)
+    # BVH build quality: LOW and HIGH against MEDIUM (the default), build and packet
+    # OCCLUDED trace paired in CPU time (a thread per core, one kernel call per piece)
     v32 = np.ascontiguousarray(bunny.positions, np.float32)
     f32 = np.ascontiguousarray(bunny.faces, np.int32)
     none = np.empty(0, np.float32)
     pool = ThreadPoolExecutor(threads)
-    for q, qname in ((0, "LOW"), (1, "MEDIUM"), (2, "HIGH")):
-        build, first, runs = timed(lambda q=q: embree.Scene(v32, f32, quality=q), repeat)
-        rep.add("rays", f"BVH build, quality {qname} ({path.name}, F={len(f32)})",
-                build * 1e3, "ms", median_s=build, first_s=first, runs=runs,
-                higher_is_better=False)
-        scene = embree.Scene(v32, f32, quality=q)
+    built = {q: embree.Scene(v32, f32, quality=q) for q in (0, 1, 2)}
+
+    def trace(q, o, d):
+        out = np.empty(len(o), bool)
+        step = -(-len(o) // (4 * threads))
+        list(pool.map(lambda s: embree.occluded_kernel(
+            built[q].handle, o[s:s + step], d[s:s + step], none, out[s:s + step]),
+            range(0, len(o), step)))
+
+    cpu = time.process_time
+    med_build, _, _ = timed(lambda: embree.Scene(v32, f32, quality=1), repeat)
+    rep.add("rays", f"BVH build, quality MEDIUM ({path.name}, F={len(f32)})",
+            med_build * 1e3, "ms", median_s=med_build, higher_is_better=False)
+    for q, qname in ((0, "LOW"), (2, "HIGH")):
+        base, med, first, runs, ratio, pr = paired(
+            lambda: embree.Scene(v32, f32, quality=1),
+            lambda q=q: embree.Scene(v32, f32, quality=q), repeat, cpu)
+        rep.add("rays", f"BVH build, quality {qname}, CPU time", med * 1e3, "ms", base * 1e3,
+                "MEDIUM build (paired, CPU time)", med, first, runs, higher_is_better=False,
+                pair_ratio=ratio, pair_ratios=pr)
+        build_q, build_m = med, base
         for S in (64, 4096):
             o, d = rays[S]
-            out = np.empty(len(o), bool)
-            step = -(-len(o) // (4 * threads))
-
-            def trace(o=o, d=d, out=out, step=step, scene=scene):
-                list(pool.map(lambda s: embree.occluded_kernel(
-                    scene.handle, o[s:s + step], d[s:s + step], none, out[s:s + step]),
-                    range(0, len(o), step)))
-
-            med, first, runs = timed(trace, repeat)
-            # what a whole precompute of V vertices at S rays would spend: build + trace
-            total = build + V * S * med / len(o)
-            rep.add("rays", f"BVH quality {qname}: OCCLUDED, {S} rays/vertex", len(o) / med,
-                    "rays/s", median_s=med, first_s=first, runs=runs,
-                    precompute_estimate_s=total, build_s=build)
+            base, med, first, runs, ratio, pr = paired(
+                lambda o=o, d=d: trace(1, o, d), lambda q=q, o=o, d=d: trace(q, o, d),
+                repeat, cpu)
+            # CPU seconds of a whole precompute of V vertices at S rays: build + trace
+            rep.add("rays", f"BVH quality {qname}: OCCLUDED, {S} rays/vertex, per CPU second",
+                    len(o) / med, "rays/s", len(o) / base, "MEDIUM (paired, CPU time)", med,
+                    first, runs, pair_ratio=ratio, pair_ratios=pr,
+                    precompute_cpu_s=build_q + V * S * med / len(o),
+                    precompute_cpu_s_medium=build_m + V * S * base / len(o))
     pool.shutdown()
 
 

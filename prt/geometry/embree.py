@@ -62,10 +62,11 @@ _ERRORS = {1: "unknown error", 2: "invalid argument", 3: "invalid operation",
 
 #: BVH build quality of every scene (``RTC_BUILD_QUALITY_*``): MEDIUM, Embree's default
 #: and embreex's, so both paths build the same BVH (the same traversal order, so the same
-#: winner on exact ties). tools/bench.py (stage ``rays``) measures LOW / MEDIUM / HIGH on
-#: the bunny (69k faces): the build is tens of ms, under a tenth of the trace time of even a
-#: 64-rays-per-vertex precompute; LOW builds ~3x faster but traces ~15% slower at 64 and
-#: 4096 rays per vertex, a net loss at both; HIGH traces no faster than MEDIUM here.
+#: winner on exact ties). tools/bench.py (stage ``rays``) pairs LOW and HIGH against it on
+#: the bunny (69k faces, CPU time): the build takes ~10 ms, well under a tenth of the
+#: trace time of even a 64-rays-per-vertex precompute; LOW builds ~4x faster but traces
+#: ~15% slower at 64 and at 4096 rays per vertex, a net loss at both; HIGH builds and
+#: traces the same as MEDIUM (ratios 1.00) on this mesh.
 BUILD_QUALITY = 1
 #: Scene flags (``RTC_SCENE_FLAG_*``): ROBUST (4), embreex's choice. It selects Embree's
 #: watertight triangle test: without it ~6% of rays aimed exactly at shared edges of a
