@@ -9,17 +9,13 @@ bleeding between two objects.
 """
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import trimesh
-from support import gauss_sphere, poly_sky
+from support import gauss_sphere, poly_sky, sphere_on_ground
 from support.reference_tracer import ReferenceTracer
 
 from prt import sh
-from prt.geometry import mesh as meshmod
-from prt.geometry import normals
 from prt.settings import TransferSettings
 from prt.shading.shade import shade
 from prt.transfer import compute as transfer
@@ -34,15 +30,9 @@ sky = poly_sky  # bright zenith, coloured, positive, band-limited to order 3
 
 @pytest.fixture(scope="module")
 def scene():
-    s = trimesh.creation.icosphere(3, radius=0.5)
-    sv = s.vertices + [0.0, 0.5, 0.0]
-    gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [4.0, 4.0], 40)
-    P = np.vstack([sv, gv])
-    F = np.vstack([s.faces, gf + len(sv)])
-    N = np.vstack([normals.vertex_normals(sv, s.faces), normals.vertex_normals(gv, gf)])
-    A = np.vstack([np.broadcast_to(RHO_SPHERE, sv.shape), np.broadcast_to(RHO_GROUND, gv.shape)])
-    mesh = SimpleNamespace(positions=P, normals=N, faces=F.astype(np.int64),
-                           albedo=A.astype(np.float32), double_sided=np.zeros(len(F), bool))
+    mesh, n_sphere = sphere_on_ground(3, 40, RHO_SPHERE, RHO_GROUND)
+    sv, gv = mesh.positions[:n_sphere], mesh.positions[n_sphere:]
+    A, F = mesh.albedo, mesh.faces
     face_albedo = A[F[:, 0]]
     # probe vertices: ground points at increasing distance from the contact point, and
     # sphere points from the underside (deep in the contact shadow) to the top

@@ -16,12 +16,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import trimesh
-from support import gauss_sphere, poly_sky
+from support import gauss_sphere, poly_sky, sphere_on_ground
 from support.reference_tracer import ReferenceTracer
 
-from prt.geometry import mesh as meshmod
-from prt.geometry import normals
 from prt.settings import TransferSettings
 from prt.sh.basis import evaluate
 from prt.shading.shade import shade
@@ -48,18 +45,13 @@ def sky_coefficients(order):
 
 @pytest.fixture(scope="module")
 def scene():
-    s = trimesh.creation.icosphere(2, radius=0.5)
-    sv = s.vertices + [0.0, 0.5, 0.0]
-    gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [4.0, 4.0], 16)
-    P = np.vstack([sv, gv])
-    F = np.vstack([s.faces, gf + len(sv)])
-    N = np.vstack([normals.vertex_normals(sv, s.faces), normals.vertex_normals(gv, gf)])
-    A = np.vstack([np.broadcast_to(DIFFUSE, sv.shape), np.broadcast_to(RHO_GROUND, gv.shape)])
-    glossy = np.arange(len(P)) < len(sv)
-    mesh = SimpleNamespace(positions=P, normals=N, faces=F.astype(np.int64),
-                           albedo=A.astype(np.float32), double_sided=np.zeros(len(F), bool),
-                           glossy=glossy, specular=np.where(glossy[:, None], SPECULAR, 0.0),
-                           exponent=np.where(glossy, EXPONENT, 0.0))
+    mesh, n_sphere = sphere_on_ground(2, 16, DIFFUSE, RHO_GROUND)
+    P, F, N, A = mesh.positions, mesh.faces, mesh.normals, mesh.albedo
+    sv = P[:n_sphere]
+    glossy = np.arange(len(P)) < n_sphere
+    mesh.glossy = glossy
+    mesh.specular = np.where(glossy[:, None], SPECULAR, 0.0)
+    mesh.exponent = np.where(glossy, EXPONENT, 0.0)
     # probes that face the eye, from low on the sphere (in the ground's shadow and
     # bounced light, seen at grazing angles) to the top
     sn = N[:len(sv)]

@@ -1,5 +1,5 @@
-"""Small scenes the tests build in memory: welded scene meshes from parts, the
-integrating sphere, the exact unit sphere and its closed-form unshadowed transfer."""
+"""Small scenes the tests build in memory: welded scene meshes from parts, a sphere on a
+ground, the integrating sphere, the exact unit sphere and its closed-form unshadowed transfer."""
 
 import numpy as np
 import trimesh
@@ -26,6 +26,25 @@ def scene_mesh(parts):
     return with_twins(SceneMesh(np.concatenate(P), np.concatenate(N), np.concatenate(F),
                                 np.concatenate(A).astype(np.float32), np.concatenate(ids),
                                 np.concatenate(D), names=[str(k) for k in range(len(parts))]))
+
+
+def sphere_on_ground(subdivisions, resolution, sphere_albedo, ground_albedo):
+    """A radius-0.5 icosphere resting on a 4 x 4 ground grid at y = 0: a SimpleNamespace
+    mesh (positions, normals, faces int64, albedo float32, double_sided) and the number
+    of sphere vertices (they come first)."""
+    from types import SimpleNamespace
+
+    s = trimesh.creation.icosphere(subdivisions, radius=0.5)
+    sv = s.vertices + [0.0, 0.5, 0.0]
+    gv, gf = meshmod.ground_plane([0.0, 0.0, 0.0], [4.0, 4.0], resolution)
+    P = np.vstack([sv, gv])
+    F = np.vstack([s.faces, gf + len(sv)])
+    N = np.vstack([normals.vertex_normals(sv, s.faces), normals.vertex_normals(gv, gf)])
+    A = np.vstack([np.broadcast_to(sphere_albedo, sv.shape),
+                   np.broadcast_to(ground_albedo, gv.shape)])
+    mesh = SimpleNamespace(positions=P, normals=N, faces=F.astype(np.int64),
+                           albedo=A.astype(np.float32), double_sided=np.zeros(len(F), bool))
+    return mesh, len(sv)
 
 
 def integrating_sphere(cut=0.8, subdivisions=3):
