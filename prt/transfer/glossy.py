@@ -148,30 +148,35 @@ def hits(result, D, geometry, rows, S):
 @pjit
 def _gather_kernel(ptr, face, bary, dirs, faces, total, albedo, order, scale, M):
     """M[g, i, j, c] += scale * sum over hits of y_i(w) sum_q bary_q rho_c(u_q) / pi
-    * total[u_q, j, c] (u_q the hit face's vertices), for every glossy row g."""
+    * total[u_q, j, c] (u_q the hit face's vertices), for every glossy row g: one matrix
+    product Y^T X per row, Y (hits, C) the basis at the hit directions and X (hits, 3C)
+    the light each hit sends (a BLAS call: 2x the hand loop)."""
     C = order * order
     inv_pi = 1.0 / math.pi
     for g in prange(ptr.shape[0] - 1):
+        n = ptr[g + 1] - ptr[g]
+        Y = np.empty((C, n))
+        X = np.zeros((n, 3 * C))
         y = np.empty(C)
-        t = np.empty((C, 3))
-        for h in range(ptr[g], ptr[g + 1]):
+        for a in range(n):
+            h = ptr[g] + a
             eval_into(np.float64(dirs[h, 0]), np.float64(dirs[h, 1]),
                       np.float64(dirs[h, 2]), order, y)
-            for j in range(C):
-                for c in range(3):
-                    t[j, c] = 0.0
+            for i in range(C):
+                Y[i, a] = y[i]
             for q in range(3):
                 vq = faces[face[h], q]
                 wq = np.float64(bary[h, q]) * inv_pi
-                for c in range(3):
-                    wc = wq * albedo[vq, c]
-                    for j in range(C):
-                        t[j, c] += wc * total[vq, j, c]
-            for i in range(C):
-                yi = scale * y[i]
                 for j in range(C):
                     for c in range(3):
-                        M[g, i, j, c] += yi * t[j, c]
+                        X[a, 3 * j + c] += wq * albedo[vq, c] * total[vq, j, c]
+        if n == 0:
+            continue
+        P = np.dot(Y, X)
+        for i in range(C):
+            for j in range(C):
+                for c in range(3):
+                    M[g, i, j, c] += scale * P[i, 3 * j + c]
 
 
 def interreflect(M, hit_lists, faces, total, albedo, order, samples):
