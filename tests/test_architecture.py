@@ -25,6 +25,8 @@ LAYERS = [
     ("transfer", ("prt.transfer",)),
     # the Dask executor (client side) and what its workers run, over the engine
     ("distributed", ("prt.transfer.distributed", "prt.transfer.tasks")),
+    # CPCA fitting of a finished transfer into the compressed kinds
+    ("compress", ("prt.compress",)),
     ("shading", ("prt.shading",)),
     ("render", ("prt.render",)),
     ("compat", ("prt.envmap",)),

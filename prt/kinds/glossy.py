@@ -159,6 +159,26 @@ def brdf_coefficients(normals, view, diffuse, specular, exponent, order):
     return out
 
 
+def check_glossy_vertices(coeffs, V, G):
+    """Validate the glossy attributes of a transfer of V vertices and G glossy ones:
+    ``rows`` (V,) int32 numbering them, finite ``normals`` (unit), ``specular`` (>= 0),
+    ``exponent`` (>= 0). Raises PrtError."""
+    rows = np.asarray(coeffs.rows)
+    if rows.shape != (V,) or rows.dtype != np.int32:
+        raise PrtError(f"glossy rows must be ({V},) int32, got {rows.dtype} {rows.shape}")
+    at = rows[rows >= 0]
+    if rows.min(initial=0) < -1 or not np.array_equal(at, np.arange(G)):
+        raise PrtError(f"glossy rows must number the {G} glossy vertices 0..G-1 in "
+                       "vertex order (-1 elsewhere)")
+    for name, shape in (("normals", (G, 3)), ("specular", (G, 3)), ("exponent", (G,))):
+        a = getattr(coeffs, name)
+        if np.shape(a) != shape or not np.all(np.isfinite(a)):
+            raise PrtError(f"glossy {name} must be finite {shape}, got {np.shape(a)}")
+    if G and (np.abs(np.linalg.norm(coeffs.normals, axis=1) - 1).max() > 1e-3
+              or coeffs.exponent.min() < 0 or coeffs.specular.min() < 0):
+        raise PrtError("glossy normals must be unit, exponents and specular >= 0")
+
+
 class GlossyKind(TransferKind):
     """Transfer matrices of glossy vertices and vectors of the rest: ``channels`` 1
     (kind ``glossy``) or 3 (``glossy_channel``)."""
@@ -203,20 +223,7 @@ class GlossyKind(TransferKind):
                            f"{', '.join(map(str, want))}), got "
                            f"{getattr(M, 'dtype', None)} {np.shape(M)}")
         G = M.shape[0]
-        rows = np.asarray(coeffs.rows)
-        if rows.shape != (V,) or rows.dtype != np.int32:
-            raise PrtError(f"glossy rows must be ({V},) int32, got {rows.dtype} {rows.shape}")
-        at = rows[rows >= 0]
-        if rows.min(initial=0) < -1 or not np.array_equal(at, np.arange(G)):
-            raise PrtError(f"glossy rows must number the {G} glossy vertices 0..G-1 in "
-                           "vertex order (-1 elsewhere)")
-        for name, shape in (("normals", (G, 3)), ("specular", (G, 3)), ("exponent", (G,))):
-            a = getattr(coeffs, name)
-            if np.shape(a) != shape or not np.all(np.isfinite(a)):
-                raise PrtError(f"glossy {name} must be finite {shape}, got {np.shape(a)}")
-        if G and (np.abs(np.linalg.norm(coeffs.normals, axis=1) - 1).max() > 1e-3
-                  or coeffs.exponent.min() < 0 or coeffs.specular.min() < 0):
-            raise PrtError("glossy normals must be unit, exponents and specular >= 0")
+        check_glossy_vertices(coeffs, V, G)
         return V, C
 
     def pack(self, coeffs):

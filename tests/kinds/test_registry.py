@@ -11,7 +11,8 @@ from prt.shading.shade import prepare, shade
 
 
 def test_built_in_kinds():
-    assert set(registry.names()) == {"scalar", "channel", "glossy", "glossy_channel"}
+    sources = {"scalar", "channel", "glossy", "glossy_channel"}
+    assert set(registry.names()) == sources | {"cpca_" + n for n in sources}
     s, c = registry.get("scalar"), registry.get("channel")
     assert s.plain_shape(10, 9) == (10, 9) and c.plain_shape(10, 9) == (10, 9, 3)
     assert s.members == c.members == ("coeffs",)

@@ -1,0 +1,228 @@
+"""Clustered principal component analysis (CPCA; Sloan, Hall, Hart & Snyder 2003).
+
+Rows x_v (V, D) are split into K clusters; cluster k keeps its mean m_k (D,) and an
+orthonormal basis B_k (N, D) of N principal components, and row v keeps its cluster k(v)
+and its N weights w_v = B_k (x_v - m_k). The reconstruction is m_k + w_v B_k and the
+error of a row in cluster k is
+
+    e_k(x) = |x - m_k|^2 - |B_k (x - m_k)|^2      (B_k orthonormal)
+
+:func:`fit` minimises the total squared error E = sum_v e_k(v)(x_v) by the paper's
+iteration: initial clusters (k-means++ seeds, deterministic for a seed), then alternately
+
+1. refit: each cluster's mean and its N leading right singular vectors of the centred
+   rows (the best rank-N affine fit of those rows, Eckart-Young: the error is the sum of
+   the discarded squared singular values), which cannot raise E;
+2. assign: each row to the cluster whose mean and basis reconstruct it best, which
+   cannot raise E either;
+
+until E stops falling (relative decrease below ``rtol``). A cluster left empty takes the
+worst-reconstructed row of a cluster of two or more (its error becomes 0, the rest of
+that cluster's can only fall), so E never rises and no cluster is wasted. Arithmetic is
+float64; the result is the same for the same input and seed.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from prt.errors import ParamError, PrtError
+
+__all__ = ["Fit", "fit", "row_errors"]
+
+#: Rows whose errors are computed at once (bounds the (rows, D) temporaries).
+_ROWS = 4096
+
+
+@dataclass(eq=False)
+class Fit:
+    """A CPCA fit of rows X (V, D).
+
+    Attributes
+    ----------
+    means : (K, D) float64, cluster means
+    bases : (K, N, D) float64, orthonormal rows (the principal components, leading first)
+    cluster : (V,) int32, each row's cluster
+    weights : (V, N) float64, B_k (x_v - m_k)
+    error : float, total squared reconstruction error sum_v |x_v - m_k - w_v B_k|^2
+        (computed directly; ``history`` uses the module docstring's e_k, which agrees to
+        rounding relative to sum_v |x_v - m_k|^2)
+    history : list of float, E after every refit and every assignment, in order (the
+        first is the initial clustering's after its first refit)
+    iterations : int, refit/assign rounds run
+    """
+
+    means: np.ndarray
+    bases: np.ndarray
+    cluster: np.ndarray
+    weights: np.ndarray
+    error: float
+    history: list = field(default_factory=list)
+    iterations: int = 0
+
+
+def _check(X, clusters, components):
+    X = np.asarray(X)
+    if X.ndim != 2 or X.shape[0] < 1 or X.shape[1] < 1:
+        raise PrtError(f"CPCA needs rows (V, D) with V, D >= 1, got shape {X.shape}")
+    V, D = X.shape
+    if isinstance(clusters, bool) or not isinstance(clusters, (int, np.integer)) \
+            or clusters < 1:
+        raise ParamError("clusters", f"must be an integer >= 1, got {clusters!r}")
+    if clusters > V:
+        raise ParamError("clusters", f"must be at most the {V} rows (vertices), got "
+                                     f"{clusters}")
+    if isinstance(components, bool) or not isinstance(components, (int, np.integer)) \
+            or not 0 <= components <= D:
+        raise ParamError("components", f"must be an integer in [0, {D}] (the {D} floats "
+                                       f"of one vertex's transfer), got {components!r}")
+    X = np.asarray(X, np.float64)
+    if not all(np.isfinite(X[i:i + _ROWS]).all() for i in range(0, V, _ROWS)):
+        raise PrtError("transfer to compress contains NaN or Inf")
+    return X
+
+
+def _sqdist(X, y):
+    """|x_v - y|^2 (V,) float64, in blocks of rows."""
+    out = np.empty(X.shape[0])
+    for lo in range(0, X.shape[0], _ROWS):
+        Y = X[lo:lo + _ROWS] - y
+        out[lo:lo + _ROWS] = (Y * Y).sum(axis=1)
+    return out
+
+
+def _seeds(X, K, rng):
+    """k-means++ seeds: K row indices, each next one drawn with probability proportional
+    to its squared distance from the nearest seed so far (uniformly among the rows not
+    yet taken when every row coincides with a seed)."""
+    V = X.shape[0]
+    picked = [int(rng.integers(V))]
+    d2 = _sqdist(X, X[picked[0]])
+    for _ in range(1, K):
+        total = d2.sum()
+        if total > 0:
+            nxt = int(np.searchsorted(np.cumsum(d2), rng.random() * total, side="right"))
+            nxt = min(nxt, V - 1)
+        else:
+            free = np.setdiff1d(np.arange(V), picked)
+            nxt = int(free[rng.integers(free.size)])
+        picked.append(nxt)
+        d2 = np.minimum(d2, _sqdist(X, X[nxt]))
+    return np.array(picked)
+
+
+def _basis(Y, N):
+    """The N leading principal directions (N, D) of centred rows Y (n, D), orthonormal,
+    each signed so that its largest-magnitude entry is positive (a canonical sign); fewer
+    rows than N are completed by an orthonormal complement."""
+    n, D = Y.shape
+    if N == 0:
+        return np.zeros((0, D))
+    _, _, Vt = np.linalg.svd(Y, full_matrices=n < N)
+    B = Vt[:N].copy()
+    top = np.argmax(np.abs(B), axis=1)
+    B *= np.where(B[np.arange(N), top] < 0, -1.0, 1.0)[:, None]
+    return B
+
+
+def _refit(X, labels, K, N):
+    D = X.shape[1]
+    means = np.zeros((K, D))
+    bases = np.zeros((K, N, D))
+    for k in range(K):
+        rows = X[labels == k]
+        means[k] = rows.mean(axis=0)
+        bases[k] = _basis(rows - means[k], N)
+    return means, bases
+
+
+def row_errors(X, means, bases, k):
+    """e_k(x_v) (V,) float64 of every row for cluster k (module docstring), >= 0."""
+    out = np.empty(X.shape[0])
+    for lo in range(0, X.shape[0], _ROWS):
+        Y = X[lo:lo + _ROWS] - means[k]
+        out[lo:lo + _ROWS] = (Y * Y).sum(axis=1) - ((Y @ bases[k].T) ** 2).sum(axis=1)
+    return np.maximum(out, 0.0)
+
+
+def _assign(X, means, bases):
+    """Each row's best cluster and its error there; empty clusters refilled."""
+    K = means.shape[0]
+    best = np.full(X.shape[0], np.inf)
+    labels = np.zeros(X.shape[0], np.int64)
+    for k in range(K):
+        e = row_errors(X, means, bases, k)
+        better = e < best
+        best[better] = e[better]
+        labels[better] = k
+    total = float(best.sum())
+    counts = np.bincount(labels, minlength=K)
+    for k in np.flatnonzero(counts == 0):
+        movable = counts[labels] >= 2
+        v = int(np.argmax(np.where(movable, best, -1.0)))
+        counts[labels[v]] -= 1
+        counts[k] = 1
+        labels[v] = k
+        total -= best[v]  # its error becomes 0 at the refit
+        best[v] = 0.0
+    return labels, max(total, 0.0)
+
+
+def _total(X, labels, means, bases):
+    return float(sum(row_errors(X[labels == k], means, bases, k).sum()
+                     for k in range(means.shape[0])))
+
+
+def fit(X, clusters, components, seed=0, rtol=1e-6, max_iterations=100, progress=None):
+    """Fit CPCA to rows ``X`` (module docstring).
+
+    Parameters
+    ----------
+    X : (V, D) array_like, float, finite
+    clusters : int, K in [1, V]
+    components : int, N in [0, D]
+    seed : int, the k-means++ seed (same seed, same result)
+    rtol : float, stop when an iteration lowers E by less than this fraction
+    max_iterations : int, at most this many refit/assign rounds
+    progress : callable(iteration, error), optional, called after every round
+
+    Returns
+    -------
+    Fit
+
+    Raises
+    ------
+    ParamError on an impossible K or N (naming it); PrtError on bad rows or NaN/Inf.
+    """
+    X = _check(X, clusters, components)
+    K, N = int(clusters), int(components)
+    rng = np.random.default_rng(seed)
+    # the initial clusters: the rows nearest each seed (no cluster left empty)
+    labels, _ = _assign(X, X[_seeds(X, K, rng)], np.zeros((K, 0, X.shape[1])))
+    history = []
+    means, bases = _refit(X, labels, K, N)
+    history.append(_total(X, labels, means, bases))
+    it = 0
+    while it < max_iterations:
+        it += 1
+        new_labels, assigned = _assign(X, means, bases)
+        history.append(assigned)
+        new_means, new_bases = _refit(X, new_labels, K, N)
+        refit = _total(X, new_labels, new_means, new_bases)
+        history.append(refit)
+        if progress is not None:
+            progress(it, refit)
+        if refit > history[-3]:  # rounding only (each step is optimal): keep the best
+            history[-2:] = []
+            break
+        labels, means, bases = new_labels, new_means, new_bases
+        if history[-3] - refit <= rtol * history[-3]:
+            break
+    weights = np.zeros((X.shape[0], N))
+    error = 0.0  # directly, |x - m - w B|^2: no cancellation when the error is tiny
+    for k in range(K):
+        at = labels == k
+        Y = X[at] - means[k]
+        weights[at] = Y @ bases[k].T
+        error += float(((Y - weights[at] @ bases[k]) ** 2).sum())
+    return Fit(means, bases, labels.astype(np.int32), weights, error, history, it)

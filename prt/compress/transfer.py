@@ -1,0 +1,125 @@
+"""CPCA compression of a transfer of any kind into its compressed kind
+(:mod:`prt.kinds.cpca`), and of a whole transfer file's data.
+
+A vector transfer is one set of rows (each vertex's (C,) or (C, 3) transfer flattened);
+a glossy transfer two: the vector part of every vertex and the matrices of its glossy
+vertices, flattened to C*C (or 3*C*C) floats, each fitted with the same K, N and seed
+(K at most the glossy vertices for the matrices: a cluster per matrix is exact).
+"""
+
+import dataclasses
+
+import numpy as np
+
+from prt.compress import cpca
+from prt.errors import ParamError, PrtError
+from prt.kinds import registry
+from prt.kinds.cpca import CpcaGlossy, CpcaRows, compressed_kind, is_compressed
+
+__all__ = ["compress", "compress_data", "summary"]
+
+#: Storage types the weights may have.
+WEIGHT_TYPES = ("float32", "float16")
+
+
+def _rows(X, base, clusters, components, seed, weights, progress):
+    X = np.asarray(X, np.float64).reshape(X.shape[0], -1)
+    fit = cpca.fit(X, clusters, components, seed=seed, progress=progress)
+    rows = CpcaRows(base, fit.means.astype(np.float32), fit.bases.astype(np.float32),
+                    fit.cluster, fit.weights.astype(weights), 0.0, 0.0)
+    # the error of what is stored (rounded), against the source rows
+    rows.error = float(((X - rows.reconstruct()) ** 2).sum())
+    rows.energy = float((X * X).sum())
+    return rows
+
+
+def compress(coeffs, kind, clusters, components, seed=0, weights="float32",
+             progress=None):
+    """The compressed form of a transfer.
+
+    Parameters
+    ----------
+    coeffs : the plain transfer of ``kind`` (an array, or a GlossyTransfer)
+    kind : str, its kind (not a compressed one)
+    clusters : int, K >= 1, at most the vertices (a glossy kind's matrices use at most
+        one cluster per glossy vertex)
+    components : int, N in [0, D], D the floats of one row: C = order**2 for ``scalar``,
+        3C for ``channel``, C*C or 3*C*C for a glossy kind's matrices (its vector part
+        keeps min(N, its row length) components)
+    seed : int, the CPCA seed (same inputs and seed, same result)
+    weights : "float32" or "float16", the storage type of the per-vertex weights
+    progress : callable(iteration, error), optional
+
+    Returns
+    -------
+    CpcaRows or CpcaGlossy, of kind ``cpca_<kind>``
+
+    Raises
+    ------
+    ParamError for an impossible K, N or weight type; PrtError for a compressed or
+    non-finite transfer.
+    """
+    target = compressed_kind(kind)  # refuses a compressed one
+    source = registry.get(kind)
+    V, C = source.check(coeffs)
+    if weights not in WEIGHT_TYPES:
+        raise ParamError("weights", f"must be one of {', '.join(WEIGHT_TYPES)}, got "
+                                    f"{weights!r}")
+    if isinstance(clusters, (int, np.integer)) and not isinstance(clusters, bool) \
+            and clusters > V:
+        raise ParamError("clusters", f"must be at most the {V} vertices, got {clusters}")
+    if not hasattr(coeffs, "matrix"):  # vector transfer
+        out = _rows(coeffs, kind, clusters, components, seed, weights, progress)
+    else:
+        source = source.unpack(coeffs, V, C)
+        G = source.matrix.shape[0]
+        D = source.matrix[0].size if G else C * C * (source.matrix.ndim - 2)
+        if G:
+            mat = _rows(source.matrix, kind, min(clusters, G), components, seed, weights,
+                        progress)
+        else:  # no glossy vertex: nothing to fit, but N is checked as for one
+            cpca.fit(np.zeros((1, D)), 1, components)
+            mat = _empty_rows(kind, D, components, weights)
+        vec = _rows(source.vector, source_vector_name(kind), clusters,
+                    min(components, source.vector[0].size), seed, weights, progress)
+        out = CpcaGlossy(kind, vec, mat, source.rows, source.normals, source.specular,
+                         source.exponent)
+    target.check(out)
+    return out
+
+
+def source_vector_name(kind):
+    """The vector kind of a glossy kind's vector part."""
+    return registry.get(kind).vector_kind.name
+
+
+def _empty_rows(kind, D, N, weights):
+    return CpcaRows(kind, np.zeros((1, D), np.float32), np.zeros((1, N, D), np.float32),
+                    np.zeros(0, np.int32), np.zeros((0, N), weights), 0.0, 0.0)
+
+
+def compress_data(data, clusters, components, seed=0, weights="float32", progress=None):
+    """A :class:`prt.io.transferfile.TransferData` with its transfer compressed
+    (:func:`compress`); everything else is shared."""
+    if is_compressed(data.kind):
+        raise PrtError(f"transfer is already compressed (kind {data.kind}, "
+                       f"{_counts(data.coeffs)}): compress the uncompressed file instead")
+    out = compress(data.coeffs, data.kind, clusters, components, seed, weights, progress)
+    return dataclasses.replace(data, coeffs=out, kind=out.kind)
+
+
+def _counts(c):
+    rows = getattr(c, "matrix", c)
+    return f"K = {rows.clusters}, N = {rows.components}"
+
+
+def summary(source_bytes, compressed):
+    """One line: bytes before and after, the ratio and the relative RMS reconstruction
+    error of each compressed part."""
+    parts = ([("vector", compressed.vector), ("matrix", compressed.matrix)]
+             if isinstance(compressed, CpcaGlossy) else [("transfer", compressed)])
+    errors = ", ".join(f"{name} {100 * r.relative_error:.3g}%" for name, r in parts)
+    ratio = source_bytes / compressed.nbytes if compressed.nbytes else float("inf")
+    return (f"{_counts(compressed)}: {source_bytes / 2**20:.3g} MiB -> "
+            f"{compressed.nbytes / 2**20:.3g} MiB ({ratio:.3g}x smaller), relative RMS "
+            f"reconstruction error {errors}")

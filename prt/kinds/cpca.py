@@ -1,0 +1,407 @@
+"""Compressed transfer: clustered PCA (CPCA) of every other kind, shaded without
+decompressing (kinds ``cpca_scalar``, ``cpca_channel``, ``cpca_glossy``,
+``cpca_glossy_channel``; the fit is :mod:`prt.compress`).
+
+Each vertex's transfer, flattened to a row x_v of D floats (D = C for ``scalar``, 3C for
+``channel`` in (i, c) order; C*C or 3*C*C for a glossy matrix in (i, j[, c]) order), is
+stored as x_v ~ m_k + sum_n w_v,n b_k,n: its cluster k = k(v), the cluster's mean m_k and
+N orthonormal components b_k,n (D,), and its N weights w_v (:class:`CpcaRows`).
+
+Shading is linear in x, so a frame first applies the lighting L (C, 3) to each cluster's
+mean and components, K (N + 1) products (dot products of length C per channel for vector
+transfer, matrix-vector products for a glossy matrix), and then each vertex needs only
+
+    y_v = P_k,0 + sum_n w_v,n P_k,n        (:func:`_combine`, N multiply-adds per output)
+
+for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y) or 3C (glossy:
+the transferred radiance, fed to the per-pixel path, :mod:`prt.render.glossy`). The sums
+are float64. A compressed glossy transfer (:class:`CpcaGlossy`) compresses the vector part
+of every vertex and the matrices of the glossy vertices separately. The plain form is
+also the packed form.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import prange
+
+from prt._jit import pjit
+from prt.errors import PrtError
+from prt.kinds.base import TransferKind
+from prt.kinds.glossy import GLOSSY, GLOSSY_CHANNEL, GlossyKind, GlossyTransfer, check_glossy_vertices
+from prt.kinds.half import to_f32
+from prt.kinds.registry import register
+from prt.kinds.vector import CHANNEL, SCALAR
+
+__all__ = ["CpcaGlossy", "CpcaRows", "compressed_kind", "is_compressed"]
+
+#: Vertices per parallel task of :func:`_combine`.
+_VERTS = 1024
+
+#: The prefix of a compressed kind's name, before its source kind's.
+PREFIX = "cpca_"
+
+
+@dataclass(eq=False)
+class CpcaRows:
+    """CPCA of V rows of D floats (the compressed form of a vector kind).
+
+    Attributes
+    ----------
+    base : str, the source kind (``scalar`` or ``channel`` for vector transfer; the
+        glossy kind's name for matrices)
+    means : (K, D) float32, cluster means
+    bases : (K, N, D) float32, orthonormal components per cluster
+    cluster : (V,) int32 in [0, K)
+    weights : (V, N) float32 or float16
+    error : float, total squared reconstruction error sum_v |x_v - x~_v|^2 of the stored
+        (rounded) form
+    energy : float, sum_v |x_v|^2 of the source rows (error / energy is the relative
+        squared error)
+    """
+
+    base: str
+    means: np.ndarray
+    bases: np.ndarray
+    cluster: np.ndarray
+    weights: np.ndarray
+    error: float
+    energy: float
+
+    @property
+    def kind(self):
+        return PREFIX + self.base
+
+    @property
+    def clusters(self):
+        return int(self.means.shape[0])
+
+    @property
+    def components(self):
+        return int(self.bases.shape[1])
+
+    @property
+    def shape(self):
+        """The source kind's plain shape (V, C[, 3])."""
+        lanes = 3 if self.base == CHANNEL.name else 1
+        C = self.means.shape[1] // lanes
+        return (self.cluster.shape[0], C) + ((3,) if lanes == 3 else ())
+
+    @property
+    def dtype(self):
+        return self.weights.dtype
+
+    @property
+    def nbytes(self):
+        return int(sum(a.nbytes for a in (self.means, self.bases, self.cluster,
+                                          self.weights)))
+
+    @property
+    def relative_error(self):
+        """sqrt(error / energy): the relative RMS reconstruction error (0 for 0 rows)."""
+        return math.sqrt(self.error / self.energy) if self.energy > 0 else 0.0
+
+    def reconstruct(self):
+        """(V, D) float32 rows m_k + w_v B_k."""
+        W = self.weights.astype(np.float64)
+        out = self.means.astype(np.float64)[self.cluster]
+        for k in range(self.clusters):
+            at = self.cluster == k
+            out[at] += W[at] @ self.bases[k].astype(np.float64)
+        return out.astype(np.float32)
+
+    def check(self, what):
+        """Validate shapes, types and ranges; returns (V, D)."""
+        K = self.means.shape[0] if np.ndim(self.means) == 2 else 0
+        D = np.shape(self.means)[-1] if np.ndim(self.means) == 2 else 0
+        V = np.shape(self.cluster)[0] if np.ndim(self.cluster) == 1 else -1
+        N = np.shape(self.bases)[1] if np.ndim(self.bases) == 3 else -1
+        ok = (K >= 1 and V >= 0 and 0 <= N <= D and self.means.dtype == np.float32
+              and np.shape(self.bases) == (K, N, D) and self.bases.dtype == np.float32
+              and self.cluster.dtype == np.int32 and np.shape(self.weights) == (V, N)
+              and self.weights.dtype in (np.float32, np.float16))
+        if not ok:
+            raise PrtError(f"{what}: CPCA arrays must be means (K, D) float32, bases "
+                           "(K, N, D) float32, cluster (V,) int32, weights (V, N) "
+                           f"float32/float16; got means {np.shape(self.means)}, bases "
+                           f"{np.shape(self.bases)}, cluster {np.shape(self.cluster)}, "
+                           f"weights {np.shape(self.weights)}")
+        if V and (self.cluster.min() < 0 or self.cluster.max() >= K):
+            raise PrtError(f"{what}: CPCA cluster indices outside [0, {K})")
+        return V, D
+
+    def members(self, prefix):
+        """The transfer-file members (:func:`_names`) of these rows."""
+        return {f"{prefix}means": self.means, f"{prefix}bases": self.bases,
+                f"{prefix}cluster": self.cluster, f"{prefix}weights": self.weights,
+                f"{prefix}clusters": np.int64(self.clusters),
+                f"{prefix}components": np.int64(self.components),
+                f"{prefix}error": np.array([self.error, self.energy])}
+
+    @classmethod
+    def from_members(cls, base, read, prefix):
+        err = np.asarray(read(f"{prefix}error"), np.float64).reshape(-1)
+        rows = cls(base, read(f"{prefix}means"), read(f"{prefix}bases"),
+                   read(f"{prefix}cluster"), read(f"{prefix}weights"), float(err[0]),
+                   float(err[1]))
+        if (int(read(f"{prefix}clusters")), int(read(f"{prefix}components"))) != (
+                rows.clusters, rows.components):
+            raise PrtError("CPCA cluster/component counts disagree with the arrays")
+        return rows
+
+    def combine(self, project, out):
+        """out (V, E) float32: per vertex P_k,0 + sum_n w_v,n P_k,n, where ``project``
+        maps rows (M, D) float64 to their products (M, E) with the lighting. Returns the
+        count of vertices with a non-finite result."""
+        K, N, D = self.bases.shape
+        P = project(np.concatenate([self.means[:, None, :], self.bases], axis=1)
+                    .reshape(K * (N + 1), D).astype(np.float64))
+        P = np.ascontiguousarray(P.reshape(K, N + 1, -1))
+        W = self.weights.view(np.uint16) if self.weights.dtype == np.float16 else \
+            self.weights
+        return int(_combine(self.cluster, W, P, out)) if out.shape[0] else 0
+
+
+def _names(prefix):
+    """The transfer-file members of a :class:`CpcaRows` under ``prefix``: means, bases,
+    cluster, weights, the counts K (clusters) and N (components), and error
+    [error, energy]."""
+    return tuple(prefix + n for n in ("means", "bases", "cluster", "weights", "clusters",
+                                      "components", "error"))
+
+
+@pjit
+def _combine(cluster, W, P, out):
+    """out[v, e] = P[k, 0, e] + sum_n W[v, n] P[k, 1 + n, e], k = cluster[v], in float64
+    (n increasing); W float32 or float16 bits. Returns the count of non-finite rows."""
+    V, N, E = W.shape[0], W.shape[1], P.shape[2]
+    n_blocks = (V + _VERTS - 1) // _VERTS
+    bad = np.zeros(n_blocks, np.int64)
+    for blk in prange(n_blocks):
+        acc = np.empty(E)
+        for v in range(blk * _VERTS, min(V, (blk + 1) * _VERTS)):
+            k = cluster[v]
+            for e in range(E):
+                acc[e] = P[k, 0, e]
+            for n in range(N):
+                w = np.float64(to_f32(W[v, n]))
+                for e in range(E):
+                    acc[e] += w * P[k, 1 + n, e]
+            ok = True
+            for e in range(E):
+                out[v, e] = acc[e]
+                ok = ok and math.isfinite(out[v, e])
+            if not ok:
+                bad[blk] += 1
+    return bad.sum()
+
+
+def _vector_project(light, lanes):
+    """Rows (M, C*lanes) -> (M, 3) products with the lighting: per channel c,
+    sum_i x[i(, c)] L[i, c]."""
+    if lanes == 1:
+        return lambda X: X @ light
+    return lambda X: np.einsum("mic,ic->mc", X.reshape(X.shape[0], -1, 3), light)
+
+
+def _matrix_project(light, lanes):
+    """Rows (M, C*C*lanes) -> (M, 3C) transferred radiance sum_j M[i, j(, c)] L[j, c]."""
+    C = light.shape[0]
+    if lanes == 1:
+        return lambda X: np.einsum("mij,jc->mic", X.reshape(-1, C, C), light).reshape(
+            X.shape[0], -1)
+    return lambda X: np.einsum("mijc,jc->mic", X.reshape(-1, C, C, 3), light).reshape(
+        X.shape[0], -1)
+
+
+def _shade_rows(rows, lanes, light, albedo, out):
+    bad = rows.combine(_vector_project(light, lanes), out)
+    out *= albedo * np.float32(1.0 / math.pi)
+    return bad
+
+
+class _Compressed:
+    """What every compressed kind shares: the plain form is also the packed one, and it
+    cannot grow (refinement works on the source transfer, before compression)."""
+
+    def pack(self, coeffs):
+        self.check(coeffs)
+        return coeffs
+
+    def unpack(self, data, n_vertices, n_coeffs):
+        return data
+
+    def concat(self, first, then):
+        raise PrtError("compressed transfer cannot be grown: refine first, then compress")
+
+
+class CpcaVectorKind(_Compressed, TransferKind):
+    """CPCA of a vector kind (``vector_kind``): a :class:`CpcaRows`."""
+
+    def __init__(self, vector_kind):
+        self.vector_kind = vector_kind
+        self.name = PREFIX + vector_kind.name
+        self.shape_rule = f"CpcaRows of {vector_kind.name} {vector_kind.shape_rule}"
+        self.members = _names("cpca_")
+
+    def matches(self, shape):
+        return False  # not a bare array: CpcaRows names its kind
+
+    def plain_shape(self, n_vertices, n_coeffs):
+        return self.vector_kind.plain_shape(n_vertices, n_coeffs)
+
+    def bytes_per_vertex(self, n_coeffs, itemsize=4):
+        return self.vector_kind.bytes_per_vertex(n_coeffs, itemsize)  # an upper bound
+
+    def check(self, coeffs):
+        if not isinstance(coeffs, CpcaRows) or coeffs.base != self.vector_kind.name:
+            raise PrtError(f"{self.name} transfer must be CpcaRows of "
+                           f"{self.vector_kind.name}, got {type(coeffs).__name__}")
+        V, D = coeffs.check(self.name)
+        C = D // self.vector_kind.channels
+        if C * self.vector_kind.channels != D or C < 1 or math.isqrt(C) ** 2 != C:
+            raise PrtError(f"{self.name}: rows of {D} floats are not order**2 "
+                           f"coefficients x {self.vector_kind.channels} channels")
+        return V, C
+
+    def decompress(self, coeffs):
+        """The source kind's plain transfer (float32) reconstructed."""
+        return coeffs.reconstruct().reshape(coeffs.shape)
+
+    def shade(self, data, n_vertices, light, albedo, out, packed, view=None):
+        return _shade_rows(data, self.vector_kind.channels, light, albedo, out)
+
+    def features(self, coeffs):
+        return self.vector_kind.features(self.decompress(coeffs))
+
+    def to_members(self, coeffs):
+        return coeffs.members("cpca_")
+
+    def from_members(self, read):
+        return CpcaRows.from_members(self.vector_kind.name, read, "cpca_")
+
+
+@dataclass(eq=False)
+class CpcaGlossy:
+    """Compressed glossy transfer: ``vector`` (CpcaRows of the vector kind, every
+    vertex) and ``matrix`` (CpcaRows of the G glossy vertices' flattened matrices), with
+    the glossy attributes of :class:`prt.kinds.glossy.GlossyTransfer` (rows, normals,
+    specular, exponent)."""
+
+    base: str
+    vector: CpcaRows
+    matrix: CpcaRows
+    rows: np.ndarray
+    normals: np.ndarray
+    specular: np.ndarray
+    exponent: np.ndarray
+    packed = True  # the plain form is the streamed one
+
+    @property
+    def kind(self):
+        return PREFIX + self.base
+
+    @property
+    def shape(self):
+        return self.vector.shape
+
+    @property
+    def dtype(self):
+        return self.matrix.dtype
+
+    @property
+    def nbytes(self):
+        return self.vector.nbytes + self.matrix.nbytes
+
+    @property
+    def glossy_rows(self):
+        return np.flatnonzero(self.rows >= 0)
+
+
+class CpcaGlossyKind(_Compressed, GlossyKind):
+    """CPCA of a glossy kind (``glossy_kind``): a :class:`CpcaGlossy`. Shading of the
+    glossy vertices (:meth:`GlossyKind.shade`) is inherited: it calls
+    :meth:`transferred` and :meth:`shade_diffuse`."""
+
+    def __init__(self, glossy_kind):
+        super().__init__(PREFIX + glossy_kind.name, glossy_kind.vector_kind)
+        self.glossy_kind = glossy_kind
+        self.shape_rule = f"CpcaGlossy of {glossy_kind.name}"
+        self.members = (_names("cpca_vector_") + _names("cpca_")
+                        + ("glossy_rows", "glossy_normals", "specular", "exponent"))
+
+    def check(self, coeffs):
+        if not isinstance(coeffs, CpcaGlossy) or coeffs.base != self.glossy_kind.name:
+            raise PrtError(f"{self.name} transfer must be a CpcaGlossy of "
+                           f"{self.glossy_kind.name}, got {type(coeffs).__name__}")
+        V, C = CPCA_KINDS[self.vector_kind.name].check(coeffs.vector)
+        G, D = coeffs.matrix.check(self.name)
+        if D != C * C * self.channels:
+            raise PrtError(f"{self.name}: matrix rows of {D} floats, expected "
+                           f"{C * C * self.channels}")
+        check_glossy_vertices(coeffs, V, G)
+        return V, C
+
+    def decompress(self, coeffs):
+        """The source kind's plain :class:`prt.kinds.glossy.GlossyTransfer` (float32)."""
+        V, C = coeffs.shape[:2]
+        want = (C, C) if self.channels == 1 else (C, C, 3)
+        return GlossyTransfer(
+            coeffs.vector.reconstruct().reshape(coeffs.vector.shape),
+            coeffs.matrix.reconstruct().reshape((coeffs.matrix.cluster.shape[0],) + want),
+            coeffs.rows, coeffs.normals, coeffs.specular, coeffs.exponent)
+
+    def transferred(self, data, light, out=None):
+        """(G, C, 3) float32 transferred radiance: each cluster's mean and components
+        times the lighting (K (N + 1) matrix-vector products), then N multiply-adds per
+        output for each glossy vertex."""
+        light = np.ascontiguousarray(light, np.float64)
+        G, C = data.matrix.cluster.shape[0], light.shape[0]
+        out = np.empty((G, C, 3), np.float32) if out is None else out
+        if data.matrix.combine(_matrix_project(light, self.channels),
+                               out.reshape(G, C * 3)):
+            raise PrtError("compressed glossy transfer produced NaN/Inf (corrupt transfer "
+                           "file?)")
+        return out
+
+    def shade_diffuse(self, data, n_vertices, light, albedo, out):
+        bad = _shade_rows(data.vector, self.channels, light, albedo, out)
+        out[data.glossy_rows] = 0.0
+        return bad
+
+    def features(self, coeffs):
+        return self.glossy_kind.features(self.decompress(coeffs))
+
+    def to_members(self, coeffs):
+        return {**coeffs.vector.members("cpca_vector_"), **coeffs.matrix.members("cpca_"),
+                "glossy_rows": coeffs.rows, "glossy_normals": coeffs.normals,
+                "specular": coeffs.specular, "exponent": coeffs.exponent}
+
+    def from_members(self, read):
+        return CpcaGlossy(self.glossy_kind.name,
+                          CpcaRows.from_members(self.vector_kind.name, read, "cpca_vector_"),
+                          CpcaRows.from_members(self.glossy_kind.name, read, "cpca_"),
+                          read("glossy_rows"), read("glossy_normals"), read("specular"),
+                          read("exponent"))
+
+
+#: The compressed kind of each source kind, by the source kind's name.
+CPCA_KINDS = {k.name[len(PREFIX):]: k for k in (
+    register(CpcaVectorKind(SCALAR)), register(CpcaVectorKind(CHANNEL)),
+    register(CpcaGlossyKind(GLOSSY)), register(CpcaGlossyKind(GLOSSY_CHANNEL)))}
+
+
+def is_compressed(name):
+    """Whether the kind called ``name`` is a compressed one."""
+    return str(name).startswith(PREFIX)
+
+
+def compressed_kind(name):
+    """The compressed kind of the source kind ``name`` (PrtError for a compressed one)."""
+    if is_compressed(name):
+        raise PrtError(f"transfer is already compressed (kind {name}): compress the "
+                       "uncompressed transfer file instead")
+    if name not in CPCA_KINDS:
+        raise PrtError(f"no compressed form of transfer kind {name!r}")
+    return CPCA_KINDS[name]

@@ -1,0 +1,164 @@
+"""The compressed (CPCA) kinds: shading compressed transfer equals shading its
+reconstruction, N = D (and one cluster per vertex for glossy matrices) renders exactly
+the uncompressed transfer, files round-trip, and bad input is refused in one line."""
+
+import numpy as np
+import pytest
+from support import unit_sphere
+
+from prt.compress.transfer import compress, compress_data
+from prt.errors import PrtError
+from prt.geometry.camera import Camera
+from prt.io import transferfile
+from prt.kinds import registry
+from prt.kinds.glossy import GlossyTransfer
+from prt.render.renderer import Renderer
+from prt.shading.shade import prepare, shade
+
+CAM = Camera(origin=(0.3, 0.4, 3.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0),
+             vfov=40.0, width=24, height=20)
+
+
+def smooth_transfer(P, order, channels, rng):
+    """Transfer varying smoothly over the sphere (clusters make sense), (V, C[, 3])."""
+    C = order * order
+    A = rng.normal(size=(3, C * channels)) / np.arange(1, C * channels + 1)
+    T = (1.0 + P @ A[:3] + 0.1 * np.sin(3 * P[:, :1]) * A[0]).astype(np.float32)
+    return T if channels == 1 else T.reshape(-1, C, 3)
+
+
+def glossy(P, order, channels, rng, every=2):
+    """Every ``every``-th vertex glossy, smooth matrices near I."""
+    V, C = len(P), order * order
+    g = np.arange(0, V, every)
+    rows = np.full(V, -1, np.int32)
+    rows[g] = np.arange(len(g))
+    M = np.eye(C)[None] + 0.1 * np.einsum("gk,kij->gij", P[g], rng.normal(size=(3, C, C)))
+    if channels == 3:
+        M = M[..., None] * np.array([1.0, 0.9, 0.8])
+    return GlossyTransfer(smooth_transfer(P, order, channels, rng), M.astype(np.float32),
+                          rows, P[g].astype(np.float32),
+                          np.full((len(g), 3), 0.4, np.float32),
+                          np.full(len(g), 12.0, np.float32))
+
+
+def light(order, rng):
+    L = rng.normal(size=(order * order, 3)) * 0.3
+    L[0] += 2.0
+    return L
+
+
+@pytest.mark.parametrize("kind, channels", [("scalar", 1), ("channel", 3)])
+@pytest.mark.parametrize("weights", ["float32", "float16"])
+def test_shading_compressed_equals_shading_its_reconstruction(kind, channels, weights,
+                                                              rng):
+    P, _ = unit_sphere(2)
+    T = smooth_transfer(P, 3, channels, rng)
+    c = compress(T, kind, 6, 3, seed=1, weights=weights)
+    assert c.kind == f"cpca_{kind}" and c.weights.dtype == weights
+    rec = registry.get(c.kind).decompress(c)
+    assert rec.shape == T.shape and 0 < c.relative_error < 0.05
+    assert c.error == pytest.approx(float(((rec.astype(np.float64) - T) ** 2).sum()),
+                                    rel=1e-3)
+    L, albedo = light(3, rng), rng.uniform(0.2, 0.9, (len(P), 3))
+    want = shade(rec, L, albedo)
+    np.testing.assert_allclose(shade(c, L, albedo), want, rtol=2e-6, atol=1e-6)
+    np.testing.assert_allclose(shade(prepare(c), L, albedo), want, rtol=2e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind, channels", [("scalar", 1), ("channel", 3)])
+def test_all_components_render_the_uncompressed_image(kind, channels, rng):
+    P, F = unit_sphere(2)
+    T = smooth_transfer(P, 3, channels, rng)
+    c = compress(T, kind, 4, 9 * channels)
+    assert c.relative_error < 1e-6
+    L, albedo = light(3, rng), np.full((len(P), 3), 0.7)
+    want = Renderer(CAM, P, F, T, albedo).frame(L)
+    got = Renderer(CAM, P, F, c, albedo, kind=c.kind).frame(L)
+    assert want.max() > 0.1
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind, channels", [("glossy", 1), ("glossy_channel", 3)])
+def test_glossy_compressed_renders_as_its_reconstruction(kind, channels, rng):
+    P, F = unit_sphere(2)
+    T = glossy(P, 3, channels, rng)
+    L, albedo = light(3, rng), np.full((len(P), 3), 0.3)
+    c = compress(T, kind, 5, 4, seed=2)
+    assert c.kind == f"cpca_{kind}" and c.nbytes < T.nbytes / 2
+    rec = registry.get(c.kind).decompress(c)
+    want = Renderer(CAM, P, F, rec, albedo, normals=P).frame(L)
+    got = Renderer(CAM, P, F, c, albedo, normals=P).frame(L)
+    assert want.max() > 0.1
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+    # per-vertex radiance too (the --vertex-radiance path): view-dependent shading
+    view = P / np.linalg.norm(P, axis=1, keepdims=True)
+    np.testing.assert_allclose(shade(c, L, albedo, view=view),
+                               shade(rec, L, albedo, view=view), rtol=1e-5, atol=1e-6)
+    # one cluster per matrix (K = G) and all components of the vector part: exact
+    G = T.matrix.shape[0]
+    exact = compress(T, kind, G, 3 * channels * 3)
+    assert exact.matrix.relative_error < 1e-6 and exact.vector.relative_error < 1e-6
+    np.testing.assert_allclose(Renderer(CAM, P, F, exact, albedo, normals=P).frame(L),
+                               Renderer(CAM, P, F, T, albedo, normals=P).frame(L),
+                               rtol=1e-5, atol=1e-6)
+
+
+def sample(coeffs, mode, order, P, F, kind=None):
+    V = len(P)
+    return transferfile.TransferData(
+        coeffs=coeffs, positions=P, normals=P, faces=F, albedo=np.full((V, 3), 0.5),
+        object_id=np.zeros(V, int), double_sided=np.zeros(len(F), bool),
+        object_names=["ball"], order=order, mode=mode, samples=16, bounces=0, seed=1,
+        scene_hash="ab" * 32, kind=kind)
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_files_round_trip_and_refuse_a_second_compression(tmp_path, channels, rng):
+    P, F = unit_sphere(1)
+    mode = "shadowed" if channels == 1 else "interreflected"
+    vec = sample(smooth_transfer(P, 3, channels, rng), mode, 3, P, F)
+    gl = sample(glossy(P, 3, channels, rng), mode, 3, P, F,
+                "glossy" if channels == 1 else "glossy_channel")
+    for data in (vec, gl):
+        c = compress_data(data, 3, 2, weights="float16")
+        transferfile.save(tmp_path / "c.npz", c)
+        r = transferfile.load(tmp_path / "c.npz", scene_hash="ab" * 32)
+        assert r.kind == c.kind == "cpca_" + data.kind
+        tk = registry.get(r.kind)
+        for name, a in tk.to_members(c.coeffs).items():
+            assert np.array_equal(a, tk.to_members(r.coeffs)[name]), name
+        L = light(3, rng)
+        view = P / np.linalg.norm(P, axis=1, keepdims=True) if tk.view_dependent else None
+        np.testing.assert_array_equal(shade(r.coeffs, L, r.albedo, kind=r.kind, view=view),
+                                      shade(c.coeffs, L, r.albedo, kind=c.kind, view=view))
+        with pytest.raises(PrtError, match="already compressed"):
+            compress_data(r, 2, 1)
+    # a member missing or inconsistent: refused, naming the file
+    with np.load(tmp_path / "c.npz") as z:
+        members = dict(z)
+    members["cpca_clusters"] = np.int64(7)
+    np.savez(tmp_path / "bad.npz", **members)
+    with pytest.raises(PrtError, match="bad.npz.*disagree"):
+        transferfile.load(tmp_path / "bad.npz")
+
+
+def test_bad_input_is_refused_in_one_line(rng):
+    P, _ = unit_sphere(1)
+    T = smooth_transfer(P, 3, 1, rng)
+    V = len(P)
+    cases = [((T, "scalar", 0, 2), "clusters must be an integer >= 1"),
+             ((T, "scalar", V + 1, 2), f"clusters must be at most the {V} vertices"),
+             ((T, "scalar", 2, 10), r"components must be an integer in \[0, 9\]"),
+             ((T, "scalar", 2, -1), r"components must be an integer in \[0, 9\]"),
+             ((T, "cpca_scalar", 2, 1), "already compressed")]
+    bad = T.copy()
+    bad[2, 3] = np.nan
+    cases.append(((bad, "scalar", 2, 1), "NaN or Inf"))
+    for args, match in cases:
+        with pytest.raises(PrtError, match=match) as e:
+            compress(*args)
+        assert "\n" not in str(e.value)
+    with pytest.raises(PrtError, match="cannot be grown"):
+        registry.get("cpca_scalar").concat(compress(T, "scalar", 2, 1),
+                                           compress(T, "scalar", 2, 1))
