@@ -209,6 +209,35 @@ class Refinement:
                          f"got {value!r}")
 
 
+@dataclass(frozen=True)
+class Compression:
+    """CPCA compression of a finished transfer (``[transfer] compress = { clusters = K,
+    components = N }``, ``prt compress --clusters K --components N``;
+    :mod:`prt.compress`): K clusters of N principal components each. Whether N fits the
+    transfer (at most its floats per vertex) and K its vertices is checked against the
+    transfer. Raises ParamError naming ``compress``."""
+
+    clusters: int
+    components: int
+
+    def __post_init__(self):
+        for name, check in (("clusters", positive_int), ("components", nonneg_int)):
+            try:
+                object.__setattr__(self, name, check(getattr(self, name), name))
+            except ParamError as exc:  # the parameter is compress, the detail the field
+                raise ParamError("compress", str(exc)) from None
+
+    @classmethod
+    def of(cls, value, param="compress"):
+        """From a table ``{ clusters = K, components = N }`` or a Compression."""
+        if isinstance(value, cls):
+            return value
+        if not isinstance(value, dict) or set(value) != {"clusters", "components"}:
+            raise ParamError(param, "must be a table { clusters = K, components = N }, got "
+                             f"{value!r}")
+        return cls(value["clusters"], value["components"])
+
+
 def check_cluster(spec, param="cluster"):
     """Where a precompute runs: ``local:N`` (N worker processes on this machine) or the
     address ``tcp://HOST:PORT`` (or ``tls://``) of a running Dask scheduler. Returned

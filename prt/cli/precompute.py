@@ -10,7 +10,9 @@ removed only once the output is durably written; the memory the job needs is che
 against the machine's before anything is allocated (:mod:`prt.transfer.footprint`).
 ``--cluster`` (or ``[transfer] cluster``) runs the chunks on a Dask cluster
 (:mod:`prt.transfer.distributed`, docs/DISTRIBUTED.md) to the same result; ``--threads``
-runs locally even when the scene names a cluster.
+runs locally even when the scene names a cluster. ``[transfer] compress = { clusters = K,
+components = N }`` writes the transfer CPCA-compressed (:mod:`prt.compress`; ``--float16``
+then stores the weights as float16).
 """
 
 import contextlib
@@ -18,15 +20,17 @@ import logging
 from pathlib import Path
 
 from prt import atomic, lock
+from prt.cli import cpca
 from prt.cli.options import add_command, check_output
-from prt.errors import PrtError
+from prt.compress.transfer import check as check_compression
+from prt.errors import ParamError, PrtError
 from prt.io import scene as scenemod
 from prt.io import transferfile
 from prt.settings import DEFAULT_REFINE_TOLERANCE, MODES, Refinement, check_cluster
 from prt.transfer import footprint
 from prt.transfer.distributed import WorkersLost
 from prt.transfer.executor import ThreadExecutor
-from prt.transfer.refine import check_refinable, refine
+from prt.transfer.refine import check_refinable, kind_of, refine
 from prt.transfer.store import discard_if_empty
 
 log = logging.getLogger("prt")
@@ -124,6 +128,12 @@ def _precompute(args, sc, st, executor, cluster, out, ckpt):
     mesh = sc.build()
     V = mesh.positions.shape[0]
     check_refinable(st, mesh)  # before any output: a budget below the mesh is a mistake
+    if sc.compress is not None:  # as early: K and N must fit (refinement only adds vertices)
+        try:
+            check_compression(kind_of(st, mesh), V, st.order ** 2, sc.compress.clusters,
+                              sc.compress.components)
+        except ParamError as exc:
+            raise PrtError(f"{sc.path}: [transfer] compress {exc}") from None
     Vmax = V if st.refine is None else max(V, st.refine.max_vertices)
     # a refined mesh has about two faces per vertex more, as a split of an edge makes
     # (on a cluster the chunks in flight are in the workers' memory, Dask's limit there)
@@ -133,6 +143,7 @@ def _precompute(args, sc, st, executor, cluster, out, ckpt):
     log.info("%s: %d vertices, %d faces; %s", sc.path, V, mesh.faces.shape[0], st.describe())
     total = 0 if st.mode == "unshadowed" else V * st.samples
     quiet = getattr(args, "quiet", False)
+    written = []  # the compression summary
     bar = tqdm(total=total, unit=" rays", unit_scale=True, dynamic_ncols=True,
                disable=quiet or total == 0, desc="precompute", smoothing=0.1)
 
@@ -143,9 +154,16 @@ def _precompute(args, sc, st, executor, cluster, out, ckpt):
 
     def write(refined, res):  # before the checkpoint goes: a failed write keeps every chunk
         bar.close()
-        coeffs = res.coeffs.astype("float16") if args.float16 else res.coeffs
-        transferfile.save(out, transferfile.TransferData.from_result(refined, res, sc.hash,
-                                                                     coeffs=coeffs))
+        # compressed: fitted to the float32 transfer, --float16 then stores the weights
+        coeffs = res.coeffs.astype("float16") if args.float16 and not sc.compress else \
+            res.coeffs
+        data = transferfile.TransferData.from_result(refined, res, sc.hash, coeffs=coeffs)
+        if sc.compress is not None:
+            plain = data
+            data = cpca.compress(data, sc.compress.clusters, sc.compress.components,
+                                 st.seed, args.float16, quiet)
+            written.append(cpca.summary(plain, data))
+        transferfile.save(out, data)
 
     try:
         progress = bar.update if cluster is None else _cluster_progress(bar, executor)
@@ -161,6 +179,8 @@ def _precompute(args, sc, st, executor, cluster, out, ckpt):
     if not quiet:
         if st.refine is not None:
             print(f"prt precompute: {done.summary()}")
+        for line in written:
+            print(f"prt precompute: compressed {line}")
         print(f"prt precompute: {V} vertices, {res.rays} rays, {res.seconds:.2f} s, "
               f"{rate / 1e6:.2f} M rays/s{where} -> {out}")
     return 0

@@ -16,7 +16,7 @@ from prt.errors import ParamError, PrtError
 from prt.kinds import registry
 from prt.kinds.cpca import CpcaGlossy, CpcaRows, compressed_kind, is_compressed
 
-__all__ = ["compress", "compress_data", "summary"]
+__all__ = ["check", "compress", "compress_data", "row_length", "summary"]
 
 #: Storage types the weights may have.
 WEIGHT_TYPES = ("float32", "float16")
@@ -31,6 +31,32 @@ def _rows(X, base, clusters, components, seed, weights, progress):
     rows.error = float(((X - rows.reconstruct()) ** 2).sum())
     rows.energy = float((X * X).sum())
     return rows
+
+
+def row_length(kind, C):
+    """D, the floats of one vertex's row that :func:`compress` fits: C (``scalar``), 3C
+    (``channel``), or for a glossy kind its matrices' C*C (or 3*C*C)."""
+    tk = registry.get(kind)
+    lanes = tk.channels
+    return C * C * lanes if getattr(tk, "vector_kind", None) is not None else C * lanes
+
+
+def check(kind, V, C, clusters, components):
+    """ParamError unless K clusters and N components can compress a transfer of ``kind``
+    with V vertices and C coefficients (K in [1, V], N in [0, :func:`row_length`]); the
+    check a precompute makes before it starts. PrtError for a compressed kind."""
+    compressed_kind(kind)
+    D = row_length(kind, C)
+    if isinstance(clusters, bool) or not isinstance(clusters, (int, np.integer)) \
+            or clusters < 1:
+        raise ParamError("clusters", f"must be an integer >= 1, got {clusters!r}")
+    if clusters > V:
+        raise ParamError("clusters", f"must be at most the {V} vertices, got {clusters}")
+    if isinstance(components, bool) or not isinstance(components, (int, np.integer)) \
+            or not 0 <= components <= D:
+        raise ParamError("components", f"must be an integer in [0, {D}] (the {D} floats "
+                                       f"of one vertex's {kind} transfer), got "
+                                       f"{components!r}")
 
 
 def compress(coeffs, kind, clusters, components, seed=0, weights="float32",
@@ -65,9 +91,7 @@ def compress(coeffs, kind, clusters, components, seed=0, weights="float32",
     if weights not in WEIGHT_TYPES:
         raise ParamError("weights", f"must be one of {', '.join(WEIGHT_TYPES)}, got "
                                     f"{weights!r}")
-    if isinstance(clusters, (int, np.integer)) and not isinstance(clusters, bool) \
-            and clusters > V:
-        raise ParamError("clusters", f"must be at most the {V} vertices, got {clusters}")
+    check(kind, V, C, clusters, components)
     if not hasattr(coeffs, "matrix"):  # vector transfer
         out = _rows(coeffs, kind, clusters, components, seed, weights, progress)
     else:

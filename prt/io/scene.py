@@ -35,7 +35,7 @@ _TOP = ("camera", "lighting", "transfer", "object", "ground")
 _CAMERA = ("origin", "target", "up", "vfov", "width", "height")
 _LIGHTING = ("envmap", "layout", "rotate")
 _TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed", "refine",
-             "cluster")
+             "cluster", "compress")
 _OBJECT = ("name", "mesh", "albedo", "material", "double_sided", "crease_angle", "translate",
            "rotate", "scale", "matrix")
 _GROUND = ("center", "size", "resolution", "albedo", "material", "double_sided")
@@ -88,7 +88,9 @@ class Scene:
     such table (a precompute needs neither). ``hash`` is the sha256 (hex) of the scene
     file's bytes and of every mesh file's bytes, in object order, the ``[transfer]
     cluster`` line left out (where a transfer is computed does not change it).
-    ``cluster`` is that line's value (``local:N`` or a Dask scheduler address) or None."""
+    ``cluster`` is that line's value (``local:N`` or a Dask scheduler address) or None;
+    ``compress`` the ``[transfer] compress`` table (:class:`prt.settings.Compression`:
+    the precompute writes the transfer CPCA-compressed, :mod:`prt.compress`) or None."""
 
     path: Path
     camera: Camera | None
@@ -98,6 +100,7 @@ class Scene:
     ground: Ground | None
     hash: str
     cluster: str | None = None
+    compress: settings.Compression | None = None
 
     @property
     def glossy(self) -> bool:
@@ -154,7 +157,8 @@ def _transfer(ctx, data):
     """The ``[transfer]`` table over the defaults of :class:`prt.settings.TransferSettings`
     (converged interreflection unless ``bounces`` is given)."""
     check_keys(ctx, "transfer", data, _TRANSFER)
-    data = {k: v for k, v in data.items() if k != "cluster"}  # where, not what: _cluster
+    # where, not what (_cluster); what is done after the transfer (_compress)
+    data = {k: v for k, v in data.items() if k not in ("cluster", "compress")}
     for key in ("order", "samples", "bounces", "seed"):
         val = data.get(key, 0)
         if isinstance(val, bool) or not isinstance(val, int):
@@ -163,6 +167,17 @@ def _transfer(ctx, data):
         return settings.TransferSettings().override(**data)
     except ParamError as exc:  # the parameter is the key: its line in [transfer]
         raise ctx.error("transfer", exc.param, str(exc)) from None
+
+
+def _compress(ctx, data):
+    """``[transfer] compress = { clusters = K, components = N }``: CPCA compression of
+    the finished transfer (:class:`prt.settings.Compression`), or None."""
+    if "compress" not in data:
+        return None
+    try:
+        return settings.Compression.of(data["compress"])
+    except ParamError as exc:
+        raise ctx.error("transfer", "compress", str(exc)) from None
 
 
 def _cluster(ctx, data):
@@ -348,6 +363,7 @@ def load(path) -> Scene:
     lighting = _lighting(ctx, data["lighting"], base) if "lighting" in data else None
     transfer = _transfer(ctx, data.get("transfer", {}))
     cluster = _cluster(ctx, data.get("transfer", {}))
+    compress = _compress(ctx, data.get("transfer", {}))
     objs = data.get("object", [])
     if isinstance(objs, dict) or not isinstance(objs, list):
         raise ctx.error(None, "object", "objects must be an array of tables: write [[object]]")
@@ -362,4 +378,5 @@ def load(path) -> Scene:
                       if n != skip).encode("utf-8")
     return Scene(path=path, camera=camera, lighting=lighting, transfer=transfer,
                  objects=objects, ground=ground,
-                 hash=scene_hash(raw, [o.mesh for o in objects]), cluster=cluster)
+                 hash=scene_hash(raw, [o.mesh for o in objects]), cluster=cluster,
+                 compress=compress)

@@ -1,0 +1,56 @@
+"""``prt compress``: a transfer file in, its CPCA-compressed transfer file out.
+
+Loads the transfer (:mod:`prt.io.transferfile`), fits clustered PCA to it
+(:func:`prt.compress.transfer.compress_data`, a progress bar per fit) and writes the
+compressed kind's file atomically; prints the compression ratio and the relative
+reconstruction error. ``prt render``, ``prt relight`` and ``--vertex-radiance`` read the
+result like any transfer file (the kind registry, :mod:`prt.kinds.cpca`).
+"""
+
+from prt.cli import cpca
+from prt.cli.options import add_command, check_output
+
+#: ``prt compress --help``: the help line, the description and the examples.
+USAGE = """compress a transfer file by clustered PCA
+
+Compress a transfer file by clustered principal component analysis (Sloan et al. 2003):
+vertices are grouped into K clusters, each keeping its mean and N principal components,
+each vertex its cluster and N weights; frames are shaded from the compressed form
+directly. The same as [transfer] compress = { clusters = K, components = N } in a scene.
+
+examples:
+  prt compress out/bunny.npz -o out/bunny_cpca.npz --clusters 64 --components 8
+  prt compress out/bunny_glossy.npz -o out/bunny_glossy_cpca.npz --clusters 128 \\
+      --components 8 --float16
+"""
+
+
+def register(subparsers):
+    p = add_command(subparsers, "compress", USAGE)
+    p.add_argument("transfer", help="transfer file to compress (.npz, from prt precompute)")
+    p.add_argument("-o", "--output", required=True, help="compressed transfer file (.npz)")
+    p.add_argument("--clusters", type=int, required=True, metavar="K",
+                   help="clusters (1 .. the vertices)")
+    p.add_argument("--components", type=int, required=True, metavar="N",
+                   help="principal components per cluster (0 .. the floats per vertex: "
+                        "C = order**2 for shadowed transfer, 3C interreflected, C*C or "
+                        "3*C*C for glossy matrices)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial clusters")
+    p.add_argument("--float16", action="store_true",
+                   help="store the per-vertex weights as float16")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args):
+    from prt.io import transferfile
+
+    out = check_output(args.output, (".npz",))
+    data = transferfile.load(args.transfer)
+    quiet = getattr(args, "quiet", False)
+    compressed = cpca.compress(data, args.clusters, args.components, args.seed,
+                               args.float16, quiet)
+    transferfile.save(out, compressed)
+    if not quiet:
+        print(f"prt compress: {cpca.summary(data, compressed)} -> {out}")
+    return 0

@@ -1,0 +1,33 @@
+"""CPCA compression as ``prt compress`` and ``prt precompute`` (a scene's
+``[transfer] compress``) run it: a progress bar over the fit's iterations and the
+summary line (:mod:`prt.compress.transfer`)."""
+
+
+def compress(data, clusters, components, seed, float16, quiet):
+    """``data`` (:class:`prt.io.transferfile.TransferData`) with its transfer compressed,
+    a tqdm bar showing the iterations and the squared error."""
+    from tqdm import tqdm
+
+    from prt.compress.transfer import check, compress_data
+
+    # impossible K or N, or a compressed transfer: said before the bar starts
+    check(data.kind, data.positions.shape[0], data.order ** 2, clusters, components)
+    bar = tqdm(unit=" it", desc="CPCA", disable=quiet, dynamic_ncols=True)
+
+    def progress(iteration, error):
+        bar.set_postfix_str(f"squared error {error:.4g}", refresh=False)
+        bar.update(1)
+
+    try:
+        return compress_data(data, clusters, components, seed=seed,
+                             weights="float16" if float16 else "float32", progress=progress)
+    finally:
+        bar.close()
+
+
+def summary(data, compressed):
+    """The summary line: sizes, ratio and relative errors of ``compressed`` (a
+    TransferData) against ``data``."""
+    from prt.compress.transfer import summary
+
+    return summary(int(data.coeffs.nbytes), compressed.coeffs)

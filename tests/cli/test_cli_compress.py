@@ -1,0 +1,121 @@
+"""``prt compress`` and ``[transfer] compress`` end to end on a tiny scene: the
+compressed file renders, relights and gives vertex radiance like any transfer file (the
+same image at full rank), and bad input is one line."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from prt.cli import main
+from prt.io import exr, transferfile
+
+SCENE = """
+[camera]
+origin = [0.0, 0.0, 3.0]
+target = [0.0, 0.0, 0.0]
+vfov = 45.0
+width = 24
+height = 20
+
+[lighting]
+envmap = "sky.exr"
+layout = "latlong"
+
+[transfer]
+order = 3
+mode = "shadowed"
+samples = 16
+{extra}
+
+[[object]]
+name = "ball"
+mesh = "ball.ply"
+albedo = [0.8, 0.7, 0.6]
+"""
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    d = tmp_path_factory.mktemp("compress")
+    trimesh.creation.icosphere(subdivisions=2).export(d / "ball.ply")
+    sky = np.full((16, 32, 3), 0.2, np.float32)
+    sky[:8] = (2.0, 1.0, 0.5)
+    exr.write(d / "sky.exr", sky, {"envmap": "latlong"})
+    (d / "scene.toml").write_text(SCENE.format(extra=""))
+    assert main(["precompute", str(d / "scene.toml"), "-o", str(d / "t.npz"), "-q"]) == 0
+    return d
+
+
+def test_compress_renders_like_the_source(scene, capsys):
+    s, t, c = scene / "scene.toml", scene / "t.npz", scene / "c.npz"
+    assert main(["compress", str(t), "-o", str(c), "--clusters", "6", "--components",
+                 "9"]) == 0
+    line = capsys.readouterr().out
+    assert "prt compress: K = 6, N = 9" in line and "smaller" in line and "%" in line
+    data = transferfile.load(c)
+    assert data.kind == "cpca_scalar" and data.coeffs.relative_error < 1e-6
+    for name, tf in (("a", t), ("b", c)):
+        assert main(["render", str(s), "-t", str(tf), "-o", str(scene / f"{name}.exr"),
+                     "--vertex-radiance", str(scene / f"{name}.npy"), "-q"]) == 0
+    a, b = exr.read(scene / "a.exr").pixels, exr.read(scene / "b.exr").pixels
+    assert a.max() > 0.1
+    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.load(scene / "b.npy"), np.load(scene / "a.npy"),
+                               rtol=1e-5, atol=1e-6)
+    assert main(["relight", str(s), "-t", str(c), "--frames", "2", "--no-gif", "-o",
+                 str(scene / "frames"), "-q"]) == 0
+    # a lossy one: float16 weights, fewer components, still a close image
+    assert main(["compress", str(t), "-o", str(c), "--clusters", "4", "--components",
+                 "3", "--float16", "-q"]) == 0
+    assert main(["render", str(s), "-t", str(c), "-o", str(scene / "c.exr"), "-q"]) == 0
+    lossy = exr.read(scene / "c.exr").pixels
+    assert 0 < np.abs(lossy - a).max() < 0.1 * a.max()
+
+
+@pytest.mark.parametrize("flags, match", [
+    (["--clusters", "0", "--components", "2"], "--clusters must be an integer >= 1"),
+    (["--clusters", "100000", "--components", "2"], "--clusters must be at most the"),
+    (["--clusters", "4", "--components", "10"], r"--components must be an integer in \[0, 9\]"),
+    (["--clusters", "4", "--components", "-1"], r"--components must be an integer in"),
+])
+def test_bad_parameters_are_one_line(scene, flags, match, capsys):
+    assert main(["compress", str(scene / "t.npz"), "-o", str(scene / "x.npz"), *flags]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("prt: error: ")
+    assert __import__("re").search(match, err), err
+    assert not (scene / "x.npz").exists()
+
+
+def test_a_compressed_or_missing_file_is_refused(scene, capsys):
+    c = scene / "again.npz"
+    assert main(["compress", str(scene / "t.npz"), "-o", str(c), "--clusters", "2",
+                 "--components", "1", "-q"]) == 0
+    assert main(["compress", str(c), "-o", str(scene / "y.npz"), "--clusters", "2",
+                 "--components", "1"]) == 1
+    assert "already compressed" in capsys.readouterr().err
+    assert main(["compress", str(scene / "nope.npz"), "-o", str(scene / "y.npz"),
+                 "--clusters", "2", "--components", "1"]) == 1
+    assert "not found" in capsys.readouterr().err
+
+
+def test_the_scene_key_compresses_the_precompute(scene, capsys):
+    s = scene / "keyed.toml"
+    s.write_text(SCENE.format(extra="compress = { clusters = 5, components = 9 }"))
+    out = scene / "keyed.npz"
+    assert main(["precompute", str(s), "-o", str(out)]) == 0
+    assert "compressed K = 5, N = 9" in capsys.readouterr().out
+    data = transferfile.load(out)
+    assert data.kind == "cpca_scalar" and data.coeffs.clusters == 5
+    # the same transfer as the uncompressed precompute, to rounding (full rank)
+    plain = transferfile.load(scene / "t.npz").coeffs
+    np.testing.assert_allclose(data.coeffs.reconstruct(), plain, atol=1e-5)
+    assert main(["render", str(s), "-t", str(out), "-o", str(scene / "k.exr"), "-q"]) == 0
+    for extra, match in (("compress = { clusters = 0, components = 1 }", "clusters must"),
+                         ("compress = { clusters = 3 }", "must be a table"),
+                         ("compress = { clusters = 5000, components = 1 }",
+                          "compress clusters must be at most the 162 vertices")):
+        s.write_text(SCENE.format(extra=extra))
+        assert main(["precompute", str(s), "-o", str(scene / "z.npz"), "-q"]) == 1
+        err = capsys.readouterr().err
+        assert match in err and err.count("\n") == 1, err
+        assert not (scene / "z.npz").exists()
