@@ -108,3 +108,27 @@ def test_vertex_radiance_needs_a_npy_name(folder, capsys):
                  str(d / "y.png"), "--vertex-radiance", str(d / "v.txt")]) == 1
     assert "--vertex-radiance" in (err := capsys.readouterr().err) and "end in .npy" in err
     assert not (d / "y.png").exists()
+
+
+def test_compressed_glossy_transfer_renders_through_the_cli(folder, capsys):
+    """A compressed glossy file renders and gives vertex radiance like any other; with a
+    cluster per glossy matrix and every vector component it is the same image."""
+    d = folder
+    G = int(np.count_nonzero(transferfile.load(d / "glossy.npz").coeffs.rows >= 0))
+    images = {}
+    for name, K, N in (("plain", None, None), ("exact", G, 9), ("lossy", 6, 4)):
+        t = d / "glossy.npz"
+        if K is not None:
+            t = d / f"glossy_{name}.npz"
+            assert main(["compress", str(d / "glossy.npz"), "-o", str(t), "--clusters",
+                         str(K), "--components", str(N)]) == 0
+            assert "matrix" in capsys.readouterr().out
+            assert transferfile.load(t).kind == "cpca_glossy"
+        assert main(["render", str(d / "glossy.toml"), "-t", str(t), "-o",
+                     str(d / f"c_{name}.exr"), "--vertex-radiance",
+                     str(d / f"c_{name}.npy"), "-q"]) == 0
+        images[name] = exr.read(d / f"c_{name}.exr").pixels, np.load(d / f"c_{name}.npy")
+    for a, b in zip(images["exact"], images["plain"]):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    img, plain = images["lossy"][0], images["plain"][0]
+    assert 0 < np.abs(img - plain).max() < 0.2 * plain.max()
