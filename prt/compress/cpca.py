@@ -28,7 +28,7 @@ import numpy as np
 
 from prt.errors import ParamError, PrtError
 
-__all__ = ["Fit", "fit", "row_errors"]
+__all__ = ["Fit", "errors", "fit"]
 
 #: Rows whose errors are computed at once (bounds the (rows, D) temporaries).
 _ROWS = 4096
@@ -136,25 +136,33 @@ def _refit(X, labels, K, N):
     return means, bases
 
 
-def row_errors(X, means, bases, k):
-    """e_k(x_v) (V,) float64 of every row for cluster k (module docstring), >= 0."""
-    out = np.empty(X.shape[0])
+def errors(X, means, bases):
+    """e_k(x_v) (V, K) float64 of every row for every cluster (module docstring), >= 0.
+
+    Expanded as |x|^2 - 2 x.m_k + |m_k|^2 - |B_k x - B_k m_k|^2 so that one matrix
+    product X [m_k; B_k]^T (V x K(N+1)) serves all clusters, in blocks of rows: the
+    cost of an assignment is that product's V D K (N + 1) multiply-adds. The expansion
+    rounds relative to |x|^2 (fine for choosing a cluster; :func:`fit` reports its final
+    error computed directly)."""
+    K, N, D = bases.shape
+    A = np.concatenate([means[:, None, :], bases], axis=1).reshape(K * (N + 1), D)
+    Bm = np.einsum("knd,kd->kn", bases, means)
+    mm = (means * means).sum(axis=1)
+    out = np.empty((X.shape[0], K))
     for lo in range(0, X.shape[0], _ROWS):
-        Y = X[lo:lo + _ROWS] - means[k]
-        out[lo:lo + _ROWS] = (Y * Y).sum(axis=1) - ((Y @ bases[k].T) ** 2).sum(axis=1)
+        Xb = X[lo:lo + _ROWS]
+        P = (Xb @ A.T).reshape(-1, K, N + 1)
+        proj = ((P[:, :, 1:] - Bm) ** 2).sum(axis=2)
+        out[lo:lo + _ROWS] = (Xb * Xb).sum(axis=1)[:, None] - 2 * P[:, :, 0] + mm - proj
     return np.maximum(out, 0.0)
 
 
 def _assign(X, means, bases):
-    """Each row's best cluster and its error there; empty clusters refilled."""
+    """Each row's best cluster and the total error there; empty clusters refilled."""
     K = means.shape[0]
-    best = np.full(X.shape[0], np.inf)
-    labels = np.zeros(X.shape[0], np.int64)
-    for k in range(K):
-        e = row_errors(X, means, bases, k)
-        better = e < best
-        best[better] = e[better]
-        labels[better] = k
+    E = errors(X, means, bases)
+    labels = np.argmin(E, axis=1)
+    best = E[np.arange(X.shape[0]), labels]
     total = float(best.sum())
     counts = np.bincount(labels, minlength=K)
     for k in np.flatnonzero(counts == 0):
@@ -169,11 +177,16 @@ def _assign(X, means, bases):
 
 
 def _total(X, labels, means, bases):
-    return float(sum(row_errors(X[labels == k], means, bases, k).sum()
-                     for k in range(means.shape[0])))
+    """E of an assignment: each cluster's centred rows Y, |Y|^2 - |Y B_k^T|^2 (rounding
+    relative to the cluster's own spread, not to |x|^2)."""
+    total = 0.0
+    for k in range(means.shape[0]):
+        Y = X[labels == k] - means[k]
+        total += max(float((Y * Y).sum() - ((Y @ bases[k].T) ** 2).sum()), 0.0)
+    return total
 
 
-def fit(X, clusters, components, seed=0, rtol=1e-6, max_iterations=100, progress=None):
+def fit(X, clusters, components, seed=0, rtol=1e-4, max_iterations=100, progress=None):
     """Fit CPCA to rows ``X`` (module docstring).
 
     Parameters
@@ -182,7 +195,8 @@ def fit(X, clusters, components, seed=0, rtol=1e-6, max_iterations=100, progress
     clusters : int, K in [1, V]
     components : int, N in [0, D]
     seed : int, the k-means++ seed (same seed, same result)
-    rtol : float, stop when an iteration lowers E by less than this fraction
+    rtol : float, stop when an iteration lowers E by less than this fraction (the
+        default 1e-4: E has stopped falling for any use of the result)
     max_iterations : int, at most this many refit/assign rounds
     progress : callable(iteration, error), optional, called after every round
 
@@ -196,6 +210,10 @@ def fit(X, clusters, components, seed=0, rtol=1e-6, max_iterations=100, progress
     """
     X = _check(X, clusters, components)
     K, N = int(clusters), int(components)
+    # fitted about the global mean (added back to the means at the end): the expansion
+    # in errors() then rounds relative to the spread of the rows, not their offset
+    centre = X.mean(axis=0)
+    X = X - centre
     rng = np.random.default_rng(seed)
     # the initial clusters: the rows nearest each seed (no cluster left empty)
     labels, _ = _assign(X, X[_seeds(X, K, rng)], np.zeros((K, 0, X.shape[1])))
@@ -225,4 +243,4 @@ def fit(X, clusters, components, seed=0, rtol=1e-6, max_iterations=100, progress
         Y = X[at] - means[k]
         weights[at] = Y @ bases[k].T
         error += float(((Y - weights[at] @ bases[k]) ** 2).sum())
-    return Fit(means, bases, labels.astype(np.int32), weights, error, history, it)
+    return Fit(means + centre, bases, labels.astype(np.int32), weights, error, history, it)
