@@ -28,6 +28,10 @@ Stages (issue 7):
   (``prt.shading.shade.prepare``, what a relit frame uses): ms per frame and bytes/s over the
   transfer array, paired run by run with a parallel streaming read of the same bytes; and
   the packing time (once per load).
+* ``cpca`` — clustered-PCA compressed transfer of the bunny, the armadillo (coloured
+  diffuse, order 5) and the glossy bunny at a few (K, N): transfer memory, the image error
+  under lightings the fit never saw, and shading time paired against the uncompressed
+  kernels (the glossy transferred-radiance stage and whole frame): ``tools/bench_cpca.py``.
 * ``distributed`` — the bunny scene's precompute on Dask (``local:1``, ``local:2``) against
   local threads at 1024 rays per vertex, as same-round ratios, and the cost model of a
   large cluster (per-task and serial costs, predicted speed-ups, a check with many
@@ -52,7 +56,7 @@ separately as ``first_call_overhead_s`` and never enters a figure. ``ratio`` is 
 Usage::
 
     python tools/bench.py [--quick] [--stages compile,sh,project,precompute,shade,relight,glossy,
-                          distributed]
+                          cpca,distributed]
                           [--repeat 7] [-o out/bench] [--readme README.md]
 
 ``--quick`` shrinks every problem (fewer directions, no 4096x2048 map, the decimated bunny
@@ -78,7 +82,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FULL_BUNNY = ROOT.parent / "shared" / "data" / "meshes" / "stanford-bunny.obj"
 SCENE_BUNNY = ROOT / "scenes" / "meshes" / "bunny.ply"
 STAGES = ("compile", "sh", "project", "rays", "precompute", "shade", "relight", "glossy",
-          "distributed")
+          "cpca", "distributed")
 
 
 # --------------------------------------------------------------------------- timing
@@ -618,6 +622,15 @@ def bench_glossy(rep, quick, repeat):
                 higher_is_better=False, pair_ratio=ratio)
     rep.add("glossy", f"per-camera setup (visibility buffer + pixel weights), {case}",
             smed * 1e3, "ms", higher_is_better=False)
+
+
+def bench_cpca(rep, quick, repeat):
+    """CPCA-compressed transfer (tools/bench_cpca.py): memory, unseen-lighting image
+    error and shading time against the uncompressed transfer, paired in the same run."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_cpca
+
+    bench_cpca.run(rep, quick, repeat)
 
 
 def bench_distributed(rep, quick, repeat):

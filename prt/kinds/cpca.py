@@ -16,10 +16,13 @@ transfer, matrix-vector products for a glossy matrix), and then each vertex need
 for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y) or 3C (glossy:
 the transferred radiance, fed to the per-pixel path, :mod:`prt.render.glossy`). The sums
 are float64. A compressed glossy transfer (:class:`CpcaGlossy`) compresses the vector part
-of every vertex and the matrices of the glossy vertices separately. The plain form is
-also the packed form.
+of every vertex and the matrices of the glossy vertices separately. The packed form
+(``pack``, once per load) is the plain one with the stacked means and components in the
+layout of the per-frame products: float64 rows for vector transfer, the glossy kernel's
+transposed float32 matrices (:func:`prt.kinds.glossy.packed_matrices`).
 """
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -29,7 +32,15 @@ from numba import prange
 from prt._jit import pjit
 from prt.errors import PrtError
 from prt.kinds.base import TransferKind
-from prt.kinds.glossy import GLOSSY, GLOSSY_CHANNEL, GlossyKind, GlossyTransfer, check_glossy_vertices
+from prt.kinds.glossy import (
+    GLOSSY,
+    GLOSSY_CHANNEL,
+    GlossyKind,
+    GlossyTransfer,
+    apply_matrices,
+    check_glossy_vertices,
+    packed_matrices,
+)
 from prt.kinds.half import to_f32
 from prt.kinds.registry import register
 from prt.kinds.vector import CHANNEL, SCALAR
@@ -38,6 +49,8 @@ __all__ = ["CpcaGlossy", "CpcaRows", "compressed_kind", "is_compressed"]
 
 #: Vertices per parallel task of :func:`_combine`.
 _VERTS = 1024
+
+_INV_PI = 1.0 / math.pi
 
 #: The prefix of a compressed kind's name, before its source kind's.
 PREFIX = "cpca_"
@@ -68,6 +81,9 @@ class CpcaRows:
     weights: np.ndarray
     error: float
     energy: float
+    #: the per-frame form of the means and components (:meth:`stack`), made once by the
+    #: kind's ``pack``; None in the plain form (then made per call)
+    stacked: np.ndarray | None = None
 
     @property
     def kind(self):
@@ -94,8 +110,8 @@ class CpcaRows:
 
     @property
     def nbytes(self):
-        return int(sum(a.nbytes for a in (self.means, self.bases, self.cluster,
-                                          self.weights)))
+        """Bytes stored (``stacked``, the per-frame form, is not counted)."""
+        return sum(int(a.nbytes) for a in (self.means, self.bases, self.cluster, self.weights))
 
     @property
     def relative_error(self):
@@ -150,17 +166,23 @@ class CpcaRows:
             raise PrtError("CPCA cluster/component counts disagree with the arrays")
         return rows
 
-    def combine(self, project, out):
-        """out (V, E) float32: per vertex P_k,0 + sum_n w_v,n P_k,n, where ``project``
-        maps rows (M, D) float64 to their products (M, E) with the lighting. Returns the
-        count of vertices with a non-finite result."""
+    def stack(self):
+        """(K (N + 1), D) float32: each cluster's mean then its components, in order."""
         K, N, D = self.bases.shape
-        P = project(np.concatenate([self.means[:, None, :], self.bases], axis=1)
-                    .reshape(K * (N + 1), D).astype(np.float64))
-        P = np.ascontiguousarray(P.reshape(K, N + 1, -1))
+        return np.concatenate([self.means[:, None, :], self.bases], axis=1).reshape(
+            K * (N + 1), D)
+
+    def combine(self, P, out, albedo=None):
+        """out (V, E) float32: per vertex P_k,0 + sum_n w_v,n P_k,n from the products
+        P (K (N + 1), E) float64 of the stacked rows (:meth:`stack`) with the lighting,
+        times albedo (V, 3) / pi when given (E = 3). Returns the count of vertices with a
+        non-finite result."""
+        K, N = self.clusters, self.components
+        P = np.ascontiguousarray(P, np.float64).reshape(K, N + 1, -1)
         W = self.weights.view(np.uint16) if self.weights.dtype == np.float16 else \
             self.weights
-        return int(_combine(self.cluster, W, P, out)) if out.shape[0] else 0
+        scale = _NO_SCALE if albedo is None else albedo
+        return int(_combine(self.cluster, W, P, scale, out)) if out.shape[0] else 0
 
 
 def _names(prefix):
@@ -171,10 +193,16 @@ def _names(prefix):
                                       "components", "error"))
 
 
+#: ``scale`` of :func:`_combine` when there is no albedo (the glossy transferred radiance).
+_NO_SCALE = np.zeros((0, 3), np.float32)
+
+
 @pjit
-def _combine(cluster, W, P, out):
+def _combine(cluster, W, P, scale, out):
     """out[v, e] = P[k, 0, e] + sum_n W[v, n] P[k, 1 + n, e], k = cluster[v], in float64
-    (n increasing); W float32 or float16 bits. Returns the count of non-finite rows."""
+    (n increasing), times scale[v, e] / pi when ``scale`` (V, 3) float32 has rows (the
+    albedo of the vector kinds); W float32 or float16 bits. Returns the count of
+    non-finite rows."""
     V, N, E = W.shape[0], W.shape[1], P.shape[2]
     n_blocks = (V + _VERTS - 1) // _VERTS
     bad = np.zeros(n_blocks, np.int64)
@@ -188,6 +216,9 @@ def _combine(cluster, W, P, out):
                 w = np.float64(to_f32(W[v, n]))
                 for e in range(E):
                     acc[e] += w * P[k, 1 + n, e]
+            if scale.shape[0]:
+                for e in range(E):
+                    acc[e] *= scale[v, e] * _INV_PI
             ok = True
             for e in range(E):
                 out[v, e] = acc[e]
@@ -197,37 +228,23 @@ def _combine(cluster, W, P, out):
     return bad.sum()
 
 
-def _vector_project(light, lanes):
-    """Rows (M, C*lanes) -> (M, 3) products with the lighting: per channel c,
-    sum_i x[i(, c)] L[i, c]."""
+def _vector_products(rows, lanes, light):
+    """(M, 3) float64: per channel c, sum_i x[i(, c)] L[i, c] of the stacked rows (M,
+    C*lanes), float64 (a few thousand rows: numpy)."""
+    X = rows.stacked if rows.stacked is not None else rows.stack().astype(np.float64)
     if lanes == 1:
-        return lambda X: X @ light
-    return lambda X: np.einsum("mic,ic->mc", X.reshape(X.shape[0], -1, 3), light)
-
-
-def _matrix_project(light, lanes):
-    """Rows (M, C*C*lanes) -> (M, 3C) transferred radiance sum_j M[i, j(, c)] L[j, c]."""
-    C = light.shape[0]
-    if lanes == 1:
-        return lambda X: np.einsum("mij,jc->mic", X.reshape(-1, C, C), light).reshape(
-            X.shape[0], -1)
-    return lambda X: np.einsum("mijc,jc->mic", X.reshape(-1, C, C, 3), light).reshape(
-        X.shape[0], -1)
+        return X @ light
+    return np.einsum("mic,ic->mc", X.reshape(X.shape[0], -1, 3), light)
 
 
 def _shade_rows(rows, lanes, light, albedo, out):
-    bad = rows.combine(_vector_project(light, lanes), out)
-    out *= albedo * np.float32(1.0 / math.pi)
-    return bad
+    return rows.combine(_vector_products(rows, lanes, light), out, albedo)
 
 
 class _Compressed:
-    """What every compressed kind shares: the plain form is also the packed one, and it
-    cannot grow (refinement works on the source transfer, before compression)."""
-
-    def pack(self, coeffs):
-        self.check(coeffs)
-        return coeffs
+    """What every compressed kind shares: the packed form is the plain one with its
+    stacked means and components made once (``pack``), so it is its own plain form; and
+    it cannot grow (refinement works on the source transfer, before compression)."""
 
     def unpack(self, data, n_vertices, n_coeffs):
         return data
@@ -264,6 +281,13 @@ class CpcaVectorKind(_Compressed, TransferKind):
             raise PrtError(f"{self.name}: rows of {D} floats are not order**2 "
                            f"coefficients x {self.vector_kind.channels} channels")
         return V, C
+
+    def pack(self, coeffs):
+        """The stacked means and components in float64, once (:func:`_vector_products`)."""
+        self.check(coeffs)
+        if coeffs.stacked is not None:
+            return coeffs
+        return dataclasses.replace(coeffs, stacked=coeffs.stack().astype(np.float64))
 
     def decompress(self, coeffs):
         """The source kind's plain transfer (float32) reconstructed."""
@@ -352,15 +376,34 @@ class CpcaGlossyKind(_Compressed, GlossyKind):
             coeffs.matrix.reconstruct().reshape((coeffs.matrix.cluster.shape[0],) + want),
             coeffs.rows, coeffs.normals, coeffs.specular, coeffs.exponent)
 
+    def pack(self, coeffs):
+        """Both parts' stacked means and components in their per-frame form, once: the
+        vector part's in float64, the matrices' transposed as the glossy kernel streams
+        them (:func:`prt.kinds.glossy.packed_matrices`)."""
+        self.check(coeffs)
+        if coeffs.matrix.stacked is not None:
+            return coeffs
+        return dataclasses.replace(
+            coeffs, vector=CPCA_KINDS[self.vector_kind.name].pack(coeffs.vector),
+            matrix=dataclasses.replace(coeffs.matrix,
+                                       stacked=self._packed_stack(coeffs.matrix)))
+
+    def _packed_stack(self, rows):
+        C = math.isqrt(rows.means.shape[1] // self.channels)
+        return packed_matrices(rows.stack().reshape((-1, C, C, 3)[:3 + (self.channels > 1)]))
+
     def transferred(self, data, light, out=None):
         """(G, C, 3) float32 transferred radiance: each cluster's mean and components
-        times the lighting (K (N + 1) matrix-vector products), then N multiply-adds per
-        output for each glossy vertex."""
+        times the lighting (K (N + 1) matrix-vector products by the glossy kind's
+        kernel), then N multiply-adds per output for each glossy vertex."""
         light = np.ascontiguousarray(light, np.float64)
-        G, C = data.matrix.cluster.shape[0], light.shape[0]
+        rows = data.matrix
+        G, C = rows.cluster.shape[0], light.shape[0]
         out = np.empty((G, C, 3), np.float32) if out is None else out
-        if data.matrix.combine(_matrix_project(light, self.channels),
-                               out.reshape(G, C * 3)):
+        P = rows.stacked if rows.stacked is not None else self._packed_stack(rows)
+        products = np.empty((P.shape[0], C, 3), np.float32)
+        bad = apply_matrices(P, light, products)
+        if bad or rows.combine(products.reshape(P.shape[0], C * 3), out.reshape(G, C * 3)):
             raise PrtError("compressed glossy transfer produced NaN/Inf (corrupt transfer "
                            "file?)")
         return out

@@ -142,6 +142,20 @@ def _transferred_kernel(P, L, out):
     return bad.sum()
 
 
+def packed_matrices(M):
+    """The streaming layout of matrices M (G, C, C[, 3]): float32 (G, C_j[, 3], C_i)
+    (:func:`_transferred_kernel`; float16 is decoded once here: the multiply-adds, not
+    the bytes, bound it)."""
+    axes = (0, 2, 1) if M.ndim == 3 else (0, 2, 3, 1)
+    return np.ascontiguousarray(M.transpose(axes), dtype=np.float32)
+
+
+def apply_matrices(P, light, out):
+    """out (G, C, 3) float32 = M L for packed matrices P (:func:`packed_matrices`) and
+    lighting (C, 3) float64, float64 sums; returns the count of non-finite rows."""
+    return _transferred_kernel(P, light, out) if P.shape[0] else 0
+
+
 def brdf_coefficients(normals, view, diffuse, specular, exponent, order):
     """Per-row SH coefficients (N, C, 3) float64 of f(., wo) max(0, n . w) per channel:
     diffuse / pi * a(n) + specular * s(n, wo) (module docstring).
@@ -233,10 +247,8 @@ class GlossyKind(TransferKind):
         if coeffs.packed:
             return coeffs
         self.check(coeffs)
-        axes = (0, 2, 1) if self.channels == 1 else (0, 2, 3, 1)
         return GlossyTransfer(self.vector_kind.pack(coeffs.vector),
-                              np.ascontiguousarray(coeffs.matrix.transpose(axes),
-                                                   dtype=np.float32),
+                              packed_matrices(coeffs.matrix),
                               np.ascontiguousarray(coeffs.rows),
                               np.ascontiguousarray(coeffs.normals, np.float32),
                               np.ascontiguousarray(coeffs.specular, np.float32),
@@ -259,7 +271,7 @@ class GlossyKind(TransferKind):
         light = np.ascontiguousarray(light, np.float64)
         G, C = data.matrix.shape[:2]
         out = np.empty((G, C, 3), np.float32) if out is None else out
-        if G and _transferred_kernel(data.matrix, light, out):
+        if apply_matrices(data.matrix, light, out):
             raise PrtError("glossy transfer produced NaN/Inf: the transfer matrices contain "
                            "NaN or Inf (corrupt transfer file?)")
         return out

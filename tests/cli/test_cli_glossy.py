@@ -128,7 +128,7 @@ def test_compressed_glossy_transfer_renders_through_the_cli(folder, capsys):
                      str(d / f"c_{name}.exr"), "--vertex-radiance",
                      str(d / f"c_{name}.npy"), "-q"]) == 0
         images[name] = exr.read(d / f"c_{name}.exr").pixels, np.load(d / f"c_{name}.npy")
-    for a, b in zip(images["exact"], images["plain"]):
+    for a, b in zip(images["exact"], images["plain"], strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
     img, plain = images["lossy"][0], images["plain"][0]
     assert 0 < np.abs(img - plain).max() < 0.2 * plain.max()

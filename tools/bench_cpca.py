@@ -1,0 +1,181 @@
+"""The ``cpca`` stage of tools/bench.py: clustered-PCA compression of transfer.
+
+For the shipped bunny and armadillo (coloured diffuse, interreflected order 5) and the
+glossy bunny (coloured glossy matrices, interreflected order 5), each compressed at a
+few (K, N): transfer memory against the uncompressed transfer, the fit's time, the
+rendered-radiance error relative to the uncompressed render under lightings the fit never
+saw (the fit uses no lighting at all: both shipped environment maps and a rotation of
+each), and the shading time paired run by run against the uncompressed kernel (for
+glossy: the transferred-radiance stage and the whole frame), with the cost model (bytes
+read and multiply-adds per vertex per frame) beside it. Also prints the README table.
+"""
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: (scene, label, (K, N) grid); the quick run takes the first two of each grid.
+CASES = (("bunny.toml", "bunny diffuse", ((64, 4), (64, 8), (128, 8), (256, 12))),
+         ("armadillo.toml", "armadillo diffuse", ((64, 4), (64, 8), (128, 8), (256, 12))),
+         ("bunny_glossy.toml", "bunny glossy", ((32, 4), (64, 8), (128, 8), (64, 16))))
+
+#: A rotation of each map the scene does not use (Euler degrees, X then Y then Z).
+ROTATION = (30.0, 110.0, 0.0)
+
+
+def _lightings(order):
+    """(name, (C, 3) coefficients): every shipped map, and each rotated by ROTATION."""
+    from prt.geometry import rotation
+    from prt.lighting import envmap
+    from prt.sh.rotation import rotation_matrix
+
+    R = rotation_matrix(rotation.from_spec({"euler": list(ROTATION)}), order)
+    out = []
+    for path in sorted((ROOT / "scenes" / "envmaps").glob("*.exr")):
+        L = envmap.project(envmap.load(path), order)
+        out += [(path.stem, L), (f"{path.stem} rotated", R @ L)]
+    return out
+
+
+def _error(img, ref, covered):
+    """Relative RMS of img - ref over the covered pixels."""
+    d = (img - ref)[covered]
+    return float(np.sqrt((d ** 2).mean() / (ref[covered] ** 2).mean()))
+
+
+def _cost(c, kind, V, C, G):
+    """Bytes read and multiply-adds per vertex per frame, compressed (amortising the
+    per-cluster products over the vertices) and uncompressed, for the rows compressed:
+    the diffuse vector rows, or the glossy matrices."""
+    rows = c.matrix if G else c
+    n = G if G else V
+    K, N = rows.clusters, rows.components
+    D = rows.means.shape[1]
+    outputs = 3 * C if G else 3  # transferred radiance (C, 3), or radiance (3,)
+    wbytes = rows.weights.dtype.itemsize
+    per_cluster = K * (N + 1) * (D * 4) / n  # reading means and components, amortised
+    return {"bytes_plain": D * 4, "macs_plain": D,
+            "bytes_cpca": 4 + N * wbytes + per_cluster,
+            "macs_cpca": N * outputs + K * (N + 1) * D / n}
+
+
+def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
+    """The paired timings of compressed ``c`` against packed ``P``: (shade or
+    transferred-radiance ratio, whole-frame ratio or None)."""
+    from bench import paired
+
+    from prt.kinds import registry
+    from prt.shading.shade import shade
+
+    ck = registry.get(c.kind)
+    c = ck.pack(c)  # once per load, as a Renderer does
+    if not P.kind.per_pixel:
+        out = np.empty((len(albedo), 3), np.float32)
+        bmed, med, _, runs, ratio, pr = paired(
+            lambda: shade(P, light, albedo, out),
+            lambda: shade(c, light, albedo, out, kind=c.kind), repeat)
+        rep.add("cpca", f"{name}: shade", med * 1e3, "ms", bmed * 1e3,
+                "uncompressed packed shade (paired)", med, None, runs,
+                higher_is_better=False, pair_ratio=ratio, pair_ratios=pr)
+        return ratio, None
+    pk = P.kind
+    LT, LT2 = pk.transferred(P.data, light), ck.transferred(c, light)
+    bmed, med, _, runs, ratio, pr = paired(lambda: pk.transferred(P.data, light, LT),
+                                           lambda: ck.transferred(c, light, LT2), repeat)
+    rep.add("cpca", f"{name}: transferred radiance", med * 1e3, "ms", bmed * 1e3,
+            "uncompressed M L (paired)", med, None, runs, higher_is_better=False,
+            pair_ratio=ratio, pair_ratios=pr)
+    img = np.empty((size, size, 3), np.float32)
+    fb, fm, _, fr, fratio, fpr = paired(lambda: ref.frame(light, out=img),
+                                        lambda: r.frame(light, out=img), repeat)
+    rep.add("cpca", f"{name}: whole frame {size}x{size}", fm * 1e3, "ms", fb * 1e3,
+            "uncompressed frame (paired)", fm, None, fr, higher_is_better=False,
+            pair_ratio=fratio, pair_ratios=fpr)
+    return ratio, fratio
+
+
+def _case(rep, scene, label, grid, quick, repeat, size, table):
+    from prt.compress.transfer import compress
+    from prt.io import scene as scenemod
+    from prt.kinds import registry
+    from prt.render.renderer import Renderer
+    from prt.shading.shade import prepare
+    from prt.transfer.compute import compute
+
+    sc = scenemod.load(ROOT / "scenes" / scene)
+    mesh = sc.build()
+    st = sc.transfer.override(samples=64) if quick else sc.transfer
+    res = compute(mesh, st)
+    T, kind = res.coeffs, res.kind
+    V, C = len(mesh.positions), st.order ** 2
+    G = int(T.matrix.shape[0]) if hasattr(T, "matrix") else 0
+    lights = _lightings(st.order)
+    cam = sc.camera.resized(size, size)
+    P = prepare(T, kind)
+    extra = {"normals": mesh.normals} if G else {}
+    ref = Renderer(cam, mesh.positions, mesh.faces, P, mesh.albedo, spp=2,
+                   twins=mesh.twins, **extra)
+    covered = ref.vbuffer.alpha > 0
+    refs = [ref.frame(L) for _, L in lights]
+    albedo = np.ascontiguousarray(mesh.albedo)
+    for K, N in grid[:2] if quick else grid:
+        for weights in ("float32", "float16"):
+            if weights == "float16" and (K, N) != grid[1]:
+                continue  # float16 weights at one (K, N) per case
+            t0 = time.perf_counter()
+            c = compress(T, kind, K, N, seed=0, weights=weights)
+            fit_s = time.perf_counter() - t0
+            r = Renderer(cam, mesh.positions, mesh.faces, c, mesh.albedo, spp=2,
+                         twins=mesh.twins, **extra)
+            errs = [_error(r.frame(L), want, covered)
+                    for (_, L), want in zip(lights, refs, strict=True)]
+            cost = _cost(c, registry.get(c.kind), V, C, G)
+            name = f"{label} V={V}{f' G={G}' if G else ''}, K={K} N={N} {weights}"
+            rep.add("cpca", f"{name}: transfer memory", c.nbytes / 2 ** 20, "MiB",
+                    T.nbytes / 2 ** 20, "uncompressed", higher_is_better=False,
+                    fit_s=fit_s, errors=errs, **cost)
+            rep.add("cpca", f"{name}: max image error under {len(lights)} unseen "
+                    "lightings", 100 * max(errs), "%")
+            speed = _timings(rep, name, repeat, P, c, ref, r, lights[0][1], albedo, size)
+            table.append((label, V, G, K, N, weights, T.nbytes, c.nbytes,
+                          T.nbytes / c.nbytes, fit_s, errs, speed, cost, c))
+
+
+def run(rep, quick, repeat, cases=CASES):
+    size = 96 if quick else 192
+    table = []
+    for scene, label, grid in cases:
+        _case(rep, scene, label, grid, quick, repeat, size, table)
+    print("\n" + markdown(table, [n for n, _ in _lightings(5)]))
+
+
+def markdown(table, light_names):
+    """The README table of :func:`run`'s measurements."""
+    lines = ["| transfer | K | N | weights | file transfer MiB (ratio) | fit s | image error "
+             f"% (max; mean over {', '.join(light_names)}) | shade speed-up (paired) | "
+             "bytes / MACs per vertex, compressed vs plain |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (label, V, G, K, N, weights, plain, packed, ratio_mem, fit_s, errs, speed, cost,
+         c) in table:
+        sp = f"{speed[0]:.2f}x" if speed[1] is None else \
+            f"M L {speed[0]:.2f}x, frame {speed[1]:.2f}x"
+        rel = getattr(c, "matrix", c).relative_error
+        lines.append(
+            f"| {label} (V={V}{f', G={G}' if G else ''}) | {K} | {N} | {weights} | "
+            f"{plain / 2**20:.2f} -> {packed / 2**20:.2f} ({ratio_mem:.1f}x) | {fit_s:.1f} | "
+            f"{100 * max(errs):.2f}; {100 * float(np.mean(errs)):.2f} (fit {100 * rel:.2f}) | "
+            f"{sp} | {cost['bytes_cpca']:.0f} B, {cost['macs_cpca']:.0f} vs "
+            f"{cost['bytes_plain']} B, {cost['macs_plain']} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench import Report
+
+    run(Report(), "--quick" in sys.argv, 5)
