@@ -11,7 +11,8 @@ Shading is linear in x, so a frame first applies the lighting L (C, 3) to each c
 mean and components, K (N + 1) products (dot products of length C per channel for vector
 transfer, matrix-vector products for a glossy matrix), and then each vertex needs only
 
-    y_v = P_k,0 + sum_n w_v,n P_k,n        (:func:`_combine`, N multiply-adds per output)
+    y_v = P_k,0 + sum_n w_v,n P_k,n        (:func:`prt.kinds.cpca_kernel.combine`, N multiply-adds per
+                                           output)
 
 for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y) or 3C (glossy:
 the transferred radiance, fed to the per-pixel path, :mod:`prt.render.glossy`). The sums
@@ -27,11 +28,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import prange
 
-from prt._jit import pjit
 from prt.errors import PrtError
 from prt.kinds.base import TransferKind
+from prt.kinds.cpca_kernel import NO_SCALE, combine
 from prt.kinds.glossy import (
     GLOSSY,
     GLOSSY_CHANNEL,
@@ -41,16 +41,10 @@ from prt.kinds.glossy import (
     check_glossy_vertices,
     packed_matrices,
 )
-from prt.kinds.half import to_f32
 from prt.kinds.registry import register
 from prt.kinds.vector import CHANNEL, SCALAR
 
 __all__ = ["CpcaGlossy", "CpcaRows", "compressed_kind", "is_compressed"]
-
-#: Vertices per parallel task of :func:`_combine`.
-_VERTS = 1024
-
-_INV_PI = 1.0 / math.pi
 
 #: The prefix of a compressed kind's name, before its source kind's.
 PREFIX = "cpca_"
@@ -181,8 +175,8 @@ class CpcaRows:
         P = np.ascontiguousarray(P, np.float64).reshape(K, N + 1, -1)
         W = self.weights.view(np.uint16) if self.weights.dtype == np.float16 else \
             self.weights
-        scale = _NO_SCALE if albedo is None else albedo
-        return int(_combine(self.cluster, W, P, scale, out)) if out.shape[0] else 0
+        scale = NO_SCALE if albedo is None else albedo
+        return int(combine(self.cluster, W, P, scale, out)) if out.shape[0] else 0
 
 
 def _names(prefix):
@@ -193,48 +187,18 @@ def _names(prefix):
                                       "components", "error"))
 
 
-#: ``scale`` of :func:`_combine` when there is no albedo (the glossy transferred radiance).
-_NO_SCALE = np.zeros((0, 3), np.float32)
-
-
-@pjit
-def _combine(cluster, W, P, scale, out):
-    """out[v, e] = P[k, 0, e] + sum_n W[v, n] P[k, 1 + n, e], k = cluster[v], in float64
-    (n increasing), times scale[v, e] / pi when ``scale`` (V, 3) float32 has rows (the
-    albedo of the vector kinds); W float32 or float16 bits. Returns the count of
-    non-finite rows."""
-    V, N, E = W.shape[0], W.shape[1], P.shape[2]
-    n_blocks = (V + _VERTS - 1) // _VERTS
-    bad = np.zeros(n_blocks, np.int64)
-    for blk in prange(n_blocks):
-        acc = np.empty(E)
-        for v in range(blk * _VERTS, min(V, (blk + 1) * _VERTS)):
-            k = cluster[v]
-            for e in range(E):
-                acc[e] = P[k, 0, e]
-            for n in range(N):
-                w = np.float64(to_f32(W[v, n]))
-                for e in range(E):
-                    acc[e] += w * P[k, 1 + n, e]
-            if scale.shape[0]:
-                for e in range(E):
-                    acc[e] *= scale[v, e] * _INV_PI
-            ok = True
-            for e in range(E):
-                out[v, e] = acc[e]
-                ok = ok and math.isfinite(out[v, e])
-            if not ok:
-                bad[blk] += 1
-    return bad.sum()
-
-
 def _vector_products(rows, lanes, light):
     """(M, 3) float64: per channel c, sum_i x[i(, c)] L[i, c] of the stacked rows (M,
     C*lanes), float64 (a few thousand rows: numpy)."""
     X = rows.stacked if rows.stacked is not None else rows.stack().astype(np.float64)
     if lanes == 1:
         return X @ light
-    return np.einsum("mic,ic->mc", X.reshape(X.shape[0], -1, 3), light)
+    # one product with the (3C, 3) block-diagonal lighting: row i*3 + c holds L[i, c]
+    # in column c
+    C = light.shape[0]
+    diag = np.zeros((C, 3, 3))
+    diag[:, [0, 1, 2], [0, 1, 2]] = light
+    return X @ diag.reshape(3 * C, 3)
 
 
 def _shade_rows(rows, lanes, light, albedo, out):
