@@ -80,7 +80,8 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
         rep.add("cpca", f"{name}: shade", med * 1e3, "ms", bmed * 1e3,
                 "uncompressed packed shade (paired)", med, None, runs,
                 higher_is_better=False, pair_ratio=ratio, pair_ratios=pr)
-        return ratio, None
+        big = _tiled_ratio(rep, name, repeat, P, c, light)
+        return ratio, big
     pk = P.kind
     LT, LT2 = pk.transferred(P.data, light), ck.transferred(c, light)
     bmed, med, _, runs, ratio, pr = paired(lambda: pk.transferred(P.data, light, LT),
@@ -95,6 +96,33 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
             "uncompressed frame (paired)", fm, None, fr, higher_is_better=False,
             pair_ratio=fratio, pair_ratios=fpr)
     return ratio, fratio
+
+
+def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
+    """Shading paired at ~1M vertices (the mesh's transfer repeated, its compressed form
+    with the same clusters): where the uncompressed kernel is bound by memory, not by
+    the caches a 20k-vertex transfer fits in. Returns the ratio."""
+    import dataclasses
+
+    from bench import paired
+
+    from prt.kinds import registry
+    from prt.shading.shade import prepare, shade
+
+    reps = -(-V // P.n_vertices)
+    T = np.tile(P.unpack(), (reps,) + (1,) * (P.unpack().ndim - 1))
+    big = registry.get(c.kind).pack(dataclasses.replace(
+        c, cluster=np.tile(c.cluster, reps), weights=np.tile(c.weights, (reps, 1))))
+    Pb = prepare(T)
+    albedo = np.full((len(T), 3), 0.5, np.float32)
+    out = np.empty((len(T), 3), np.float32)
+    bmed, med, _, runs, ratio, pr = paired(
+        lambda: shade(Pb, light, albedo, out),
+        lambda: shade(big, light, albedo, out, kind=big.kind), repeat)
+    rep.add("cpca", f"{name}: shade, tiled to V={len(T)}", med * 1e3, "ms", bmed * 1e3,
+            "uncompressed packed shade (paired)", med, None, runs, higher_is_better=False,
+            pair_ratio=ratio, pair_ratios=pr)
+    return ratio
 
 
 def _case(rep, scene, label, grid, quick, repeat, size, table):
@@ -144,10 +172,11 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
                           T.nbytes / c.nbytes, fit_s, errs, speed, cost, c))
 
 
-def run(rep, quick, repeat, cases=CASES):
+def run(rep, quick, repeat, cases=None):
+    """Measure ``cases`` (default :data:`CASES`; e.g. ``CASES[:2]``, the diffuse ones)."""
     size = 96 if quick else 192
     table = []
-    for scene, label, grid in cases:
+    for scene, label, grid in CASES if cases is None else cases:
         _case(rep, scene, label, grid, quick, repeat, size, table)
     print("\n" + markdown(table, [n for n, _ in _lightings(5)]))
 
@@ -160,8 +189,8 @@ def markdown(table, light_names):
              "|---|---|---|---|---|---|---|---|---|"]
     for (label, V, G, K, N, weights, plain, packed, ratio_mem, fit_s, errs, speed, cost,
          c) in table:
-        sp = f"{speed[0]:.2f}x" if speed[1] is None else \
-            f"M L {speed[0]:.2f}x, frame {speed[1]:.2f}x"
+        sp = (f"M L {speed[0]:.2f}x, frame {speed[1]:.2f}x" if G else
+              f"{speed[0]:.2f}x; at 1M vertices {speed[1]:.2f}x")
         rel = getattr(c, "matrix", c).relative_error
         lines.append(
             f"| {label} (V={V}{f', G={G}' if G else ''}) | {K} | {N} | {weights} | "
@@ -178,4 +207,5 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench import Report
 
-    run(Report(), "--quick" in sys.argv, 5)
+    run(Report(), "--quick" in sys.argv, 5,
+        CASES[:2] if "--diffuse" in sys.argv else CASES[2:] if "--glossy" in sys.argv else None)
