@@ -54,6 +54,11 @@ def test_compress_renders_like_the_source(scene, capsys):
     assert "prt compress: K = 6, N = 9" in line and "smaller" in line and "%" in line
     data = transferfile.load(c)
     assert data.kind == "cpca_scalar" and data.coeffs.relative_error < 1e-6
+    # deterministic: the same inputs and seed write the same bytes
+    again = scene / "c2.npz"
+    assert main(["compress", str(t), "-o", str(again), "--clusters", "6", "--components",
+                 "9", "-q"]) == 0
+    assert again.read_bytes() == c.read_bytes()
     for name, tf in (("a", t), ("b", c)):
         assert main(["render", str(s), "-t", str(tf), "-o", str(scene / f"{name}.exr"),
                      "--vertex-radiance", str(scene / f"{name}.npy"), "-q"]) == 0
