@@ -116,6 +116,18 @@ def positive_float(value, param, limit=None):
     return v
 
 
+def check_exponent(exponent, param="exponent") -> float:
+    """A Phong exponent: a finite float in [0, MAX_EXPONENT] (non-integers allowed)."""
+    try:
+        e = float(exponent) if not isinstance(exponent, bool) else math.nan
+    except (TypeError, ValueError, OverflowError):
+        e = math.nan
+    if not (0.0 <= e <= MAX_EXPONENT):
+        raise ParamError(param, f"must be a finite number in [0, {MAX_EXPONENT:g}], "
+                                f"got {exponent!r}")
+    return e
+
+
 def check_order(order, param="order") -> int:
     """Validate an SH order n (bands 0 .. n-1, n*n coefficients), 1 .. MAX_ORDER, as int.
 

@@ -14,13 +14,12 @@ table gets: its ``albedo`` as ``diffuse``). The formula is evaluated by
 :func:`prt.sh.phong.brdf`; shading uses its SH projection (:mod:`prt.sh.phong`).
 """
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from prt.errors import PrtError
-from prt.settings import MAX_EXPONENT
+from prt.settings import check_exponent
 
 #: Material types a scene may name.
 TYPES = ("diffuse", "glossy")
@@ -57,10 +56,7 @@ class Material:
         s = _rgb(specular, "specular")
         if isinstance(exponent, bool) or not isinstance(exponent, int | float | np.number):
             raise PrtError(f"exponent must be a number, got {exponent!r}")
-        e = float(exponent)
-        if not math.isfinite(e) or e < 0.0 or e > MAX_EXPONENT:
-            raise PrtError(f"exponent must be a finite number in [0, {MAX_EXPONENT:g}], "
-                           f"got {exponent!r}")
+        e = check_exponent(exponent)
         if type == "diffuse" and (np.any(s != 0.0) or e != 0.0):
             raise PrtError("a diffuse material has no specular or exponent (use "
                            "type = \"glossy\")")

@@ -129,7 +129,6 @@ class GlossyPixels:
     """
 
     def __init__(self, vbuffer, directions, faces, normals, albedo, data, order):
-        H, W = vbuffer.shape
         S = vbuffer.spp
         prim = vbuffer.prim.reshape(-1)
         rows = np.asarray(data.rows)
@@ -163,7 +162,6 @@ class GlossyPixels:
         self._eG = np.empty((self._eptr[-1], C, 3), np.float32)
         _fold_pairs(ptr, grow, (w / S).astype(np.float32), coef, self._eptr, self._erow,
                     self._eG)
-        self.shape = (H, W)
 
     @property
     def nbytes(self):

@@ -131,6 +131,7 @@ class Renderer:
         self._positions_world = positions_world
         self._radiance = np.empty((V, 3), np.float32)
         self._normals = None
+        self._transferred = None  # per-pixel kinds: this frame's transferred radiance
         if self.transfer.kind.per_pixel:
             if normals is None or np.shape(normals) != (V, 3):
                 raise PrtError(f"a {self.transfer.kind.name} transfer is shaded per pixel: "
@@ -206,8 +207,7 @@ class Renderer:
                             self.albedo, self._radiance):
             raise PrtError("shading produced NaN/Inf: the transfer or albedo contains NaN "
                            "or Inf (corrupt transfer file?)")
-        self._transferred = tk.transferred(self.transfer.data, light,
-                                           getattr(self, "_transferred", None))
+        self._transferred = tk.transferred(self.transfer.data, light, self._transferred)
         return self._radiance
 
     @staticmethod

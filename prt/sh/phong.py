@@ -31,7 +31,7 @@ from numba import prange
 
 from prt._jit import jit, pjit
 from prt.errors import ParamError
-from prt.settings import MAX_EXPONENT, MAX_ORDER, check_order
+from prt.settings import MAX_ORDER, check_exponent, check_order
 from prt.sh import zonal
 from prt.sh.basis import eval_into
 from prt.sh.rotation import rotation_matrix
@@ -41,18 +41,6 @@ UNIT_TOL = 1e-5
 
 #: Lagrange interpolation points in t (cubic); the grid is fine enough for ~1e-9.
 _STENCIL = 4
-
-
-def check_exponent(exponent, param="exponent"):
-    """``exponent`` as a finite float in [0, MAX_EXPONENT]; ParamError naming ``param``."""
-    try:
-        e = float(exponent) if not isinstance(exponent, bool) else math.nan
-    except (TypeError, ValueError, OverflowError):
-        e = math.nan
-    if not (0.0 <= e <= MAX_EXPONENT):
-        raise ParamError(param, f"must be a finite number in [0, {MAX_EXPONENT:g}], "
-                                f"got {exponent!r}")
-    return e
 
 
 def _unit_rows(a, param):
