@@ -12,10 +12,9 @@ import math
 
 import numpy as np
 import pytest
-from support import gauss_sphere, poly_sky, sphere_on_ground
+from support import poly_sky, project, sphere_on_ground
 from support.reference_tracer import ReferenceTracer
 
-from prt import sh
 from prt.settings import TransferSettings
 from prt.shading.shade import shade
 from prt.transfer import compute as transfer
@@ -47,8 +46,7 @@ def scene():
 
 
 def light_coeffs(order):
-    d, w = gauss_sphere(order + 2, 2 * order + 4)  # exact for the degree-2 map
-    return sh.evaluate(d, order).T @ (w[:, None] * sky(d))
+    return project(sky, order)  # exact for the degree-2 map
 
 
 @pytest.mark.parametrize("mode, bounces, tolerance", [

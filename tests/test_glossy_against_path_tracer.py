@@ -16,11 +16,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from support import gauss_sphere, poly_sky, sphere_on_ground
+from support import poly_sky, project, sphere_on_ground
 from support.reference_tracer import ReferenceTracer
 
 from prt.settings import TransferSettings
-from prt.sh.basis import evaluate
 from prt.shading.shade import shade
 from prt.transfer.compute import compute
 
@@ -38,9 +37,7 @@ sky = poly_sky  # bright zenith, coloured, positive, band-limited to order 3
 
 
 def sky_coefficients(order):
-
-    d, w = gauss_sphere(64, 128)
-    return evaluate(d, order).T @ (sky(d) * w[:, None])
+    return project(sky, order)
 
 
 @pytest.fixture(scope="module")

@@ -5,13 +5,13 @@ import math
 
 import numpy as np
 import pytest
-from support import GRACE, gauss_sphere, random_dirs
+from support import GRACE, project, random_dirs
 
 from prt.errors import PrtError
 from prt.kinds import registry
 from prt.kinds.glossy import GlossyTransfer
 from prt.lighting import envmap
-from prt.sh import basis, phong
+from prt.sh import phong
 from prt.sh.rotation import rotation_matrix
 from prt.shading.shade import prepare, shade
 
@@ -44,11 +44,6 @@ def poly_env(d):
     x, y, z = d[:, 0], d[:, 1], d[:, 2]
     base = 1.0 + 0.6 * y - 0.3 * x + 0.4 * x * z + 0.25 * (x * x - z * z)
     return np.stack([base, 0.8 * base + 0.2 * z, 1.2 * base - 0.1 * y * x], axis=1)
-
-
-def project(env, order, n=(96, 192)):
-    d, w = gauss_sphere(*n)
-    return basis.evaluate(d, order).T @ (env(d) * w[:, None])
 
 
 def brute_force(env, n, wo, diffuse, specular, e, quad=(160, 320)):

@@ -6,13 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from support import gauss_sphere, unit_sphere
+from support import project, unit_sphere
 
 from prt.geometry.camera import Camera
 from prt.kinds.glossy import GlossyTransfer, brdf_coefficients
 from prt.render.renderer import Renderer
 from prt.sh import phong
-from prt.sh.basis import evaluate
 
 SPEC = np.array([0.6, 0.5, 0.4])
 DIFF = np.array([0.1, 0.2, 0.3])
@@ -25,8 +24,7 @@ def sky(d):
 
 
 def sky_coefficients(order):
-    d, w = gauss_sphere(48, 96)
-    return evaluate(d, order).T @ (sky(d) * w[:, None])
+    return project(sky, order)
 
 
 def unshadowed(normals, order, exponent, spec=SPEC):

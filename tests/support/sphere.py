@@ -43,3 +43,13 @@ def poly_sky(d):
     x, y, z = d[:, 0], d[:, 1], d[:, 2]
     base = 1.0 + 0.7 * y + 0.25 * x * z - 0.2 * (x * x - z * z)
     return np.stack([base, base * 0.9 + 0.1 * x, 1.1 * base - 0.1 * z], axis=1)
+
+
+def project(fn, order, n_theta=32, n_phi=64):
+    """SH coefficients (C, K) of a function on the sphere, fn(dirs (N, 3)) -> (N, K), by
+    :func:`gauss_sphere`: exact for polynomials of degree + order <= min(2 n_theta - 1,
+    n_phi - 1) (degree-2 skies up to order 30 with the defaults)."""
+    from prt.sh.basis import evaluate
+
+    d, w = gauss_sphere(n_theta, n_phi)
+    return evaluate(d, order).T @ (np.asarray(fn(d)) * w[:, None])
