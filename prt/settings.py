@@ -300,6 +300,20 @@ def check_cluster(spec: Any, param: str = "cluster") -> str:
 
 # ---------------------------------------------------------------- transfer settings
 
+#: What a vertex's transfer is (:class:`TransferSettings` ``vertex_transfer``).
+VERTEX_TRANSFERS = ("face_limit", "point")
+
+#: The default vertex definition (chosen by measurement: README, "Vertex transfer").
+DEFAULT_VERTEX_TRANSFER = "point"
+
+
+def check_vertex_transfer(value: Any, param: str = "vertex_transfer") -> str:
+    """One of :data:`VERTEX_TRANSFERS`."""
+    if value not in VERTEX_TRANSFERS:
+        raise ParamError(param, f"must be one of {', '.join(VERTEX_TRANSFERS)}, got {value!r}")
+    return value
+
+
 
 @dataclass(frozen=True)
 class TransferSettings:
@@ -320,6 +334,12 @@ class TransferSettings:
     refine : Refinement or None, adaptive refinement of the mesh (None: the mesh as
         built); run by :func:`prt.transfer.refine.refine`, never by the per-vertex
         engine :func:`prt.transfer.compute.compute`, which ignores it
+    vertex_transfer : str, one of :data:`VERTEX_TRANSFERS`: what a vertex's transfer
+        is. ``"face_limit"``: the average of the limits of the surface just inside each
+        adjacent face, weighted by corner angle (:mod:`prt.geometry.fans`), which is
+        what a per-pixel renderer shading the faces sees at the vertex; ``"point"``: the
+        transfer of the vertex point itself with its own normal (rays from the corner
+        also reach the directions its own faces shadow inside them)
 
     Raises
     ------
@@ -334,6 +354,7 @@ class TransferSettings:
     tolerance: float | None = None
     seed: int = 0
     refine: Refinement | None = None
+    vertex_transfer: str = DEFAULT_VERTEX_TRANSFER
 
     def __post_init__(self) -> None:
         def put(name, value):
@@ -352,6 +373,7 @@ class TransferSettings:
         put("seed", check_seed(self.seed))
         if self.refine is not None:
             put("refine", Refinement.of(self.refine))
+        put("vertex_transfer", check_vertex_transfer(self.vertex_transfer))
 
     @property
     def kind(self) -> str:
@@ -386,6 +408,8 @@ class TransferSettings:
         if self.mode == "interreflected":
             text += (f", {self.bounces} bounces" if self.bounces is not None
                      else f", tolerance {self.tolerance:g}")
+        if self.vertex_transfer != DEFAULT_VERTEX_TRANSFER:
+            text += f", vertex transfer {self.vertex_transfer}"
         if self.refine is not None:
             text += (f", refined to {self.refine.max_vertices} vertices at most (edge "
                      f"tolerance {self.refine.tolerance:g})")

@@ -40,7 +40,7 @@ _TOP = ("camera", "lighting", "transfer", "object", "ground")
 _CAMERA = ("origin", "target", "up", "vfov", "width", "height")
 _LIGHTING = ("envmap", "layout", "rotate")
 _TRANSFER = ("order", "mode", "samples", "bounces", "tolerance", "seed", "refine",
-             "cluster", "compress")
+             "vertex_transfer", "cluster", "compress")
 _OBJECT = ("name", "mesh", "part", "albedo", "material", "double_sided", "crease_angle", "translate",
            "rotate", "scale", "matrix")
 _GROUND = ("center", "size", "resolution", "albedo", "material", "double_sided")

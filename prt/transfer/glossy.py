@@ -51,53 +51,57 @@ def lower_hemisphere(order: int) -> NDArray[np.float64]:
 
 
 @jit
-def _project_kernel(free, ubase, J, R, normals, rows, lam, low, order, big, scale, T, vis):
-    """T (G_b, C) and vis (G_b, K) of the glossy vertices ``rows`` (local indices of
-    the chunk) from their S uniform rays (module docstring); ``scale`` = 2 pi / S,
-    ``lam`` the clamped-cosine and ``low`` (big,) the lower-hemisphere eigenvalues."""
+def _project_kernel(vis, ubase, J, R, normals, rows, lam, low, order, big, scale, T, out):
+    """T (G_b, C) and the visibility coefficients ``out`` (G_b, K) of the glossy
+    vertices ``rows`` (local indices of the chunk) from their S uniform rays of
+    visibility ``vis`` (B S,) in [0, 1] (module docstring; fractional for the face
+    limit, :mod:`prt.geometry.fans`); ``scale`` = 2 pi / S, ``lam`` the clamped-cosine
+    and ``low`` (big,) the lower-hemisphere eigenvalues."""
     S = ubase.shape[1]
     C = order * order
     K = big * big
     y = np.empty(K)
     for g in range(rows.shape[0]):
         b = rows[g]
-        use_blocked = minority_blocked(free, b, S)
-        sign = -scale if use_blocked else scale
+        use_blocked = minority_blocked(vis, b, S)
         for i in range(K):
-            vis[g, i] = 0.0
+            out[g, i] = 0.0
         eval_into(normals[b, 0], normals[b, 1], normals[b, 2], big, y)
         if use_blocked:
-            vis[g, 0] = math.sqrt(4.0 * math.pi)
+            out[g, 0] = math.sqrt(4.0 * math.pi)
             zonal_into(lam, y, order, T[g])
         else:
-            zonal_into(low, y, big, vis[g])
+            zonal_into(low, y, big, out[g])
             for i in range(C):
                 T[g, i] = 0.0
         j = J[b]
         for k in range(S):
-            if free[b * S + k] == use_blocked:
+            a = vis[b * S + k]
+            wk = -scale * (1.0 - a) if use_blocked else scale * a
+            if wk == 0.0:
                 continue
             x, yy, z = frame_dir(R, b, ubase, j, k)
             eval_into(x, yy, z, big, y)
             for i in range(K):
-                vis[g, i] += sign * y[i]
-            wc = sign * ubase[j, k, 2]  # cos(theta) in the vertex frame
+                out[g, i] += wk * y[i]
+            wc = wk * ubase[j, k, 2]  # cos(theta) in the vertex frame
             for i in range(C):
                 T[g, i] += wc * y[i]
 
 
-def project(smp: Any, free: np.ndarray, R: np.ndarray, J: np.ndarray, normals: np.ndarray,
+def project(smp: Any, vis: np.ndarray, R: np.ndarray, J: np.ndarray, normals: np.ndarray,
             rows: np.ndarray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Transfer vectors (G_b, C) and visibility coefficients (G_b, (2N-1)^2) float64 of
     the glossy vertices ``rows`` (int64 indices into the chunk) of a chunk whose rays
-    came from :meth:`prt.transfer.sampler.Sampler.rays`."""
+    came from :meth:`prt.transfer.sampler.Sampler.rays`; ``vis`` (B S,) float64 the
+    rays' visibility in [0, 1], base order."""
     order = smp.order
     big = gaunt.product_order(order)
     T = np.empty((rows.shape[0], order * order))
-    vis = np.empty((rows.shape[0], big * big))
-    _project_kernel(free, smp.ubase, J, R, normals, rows, smp.lam, lower_hemisphere(big),
-                    order, big, 2.0 * math.pi / smp.samples, T, vis)
-    return T, vis
+    coeffs = np.empty((rows.shape[0], big * big))
+    _project_kernel(vis, smp.ubase, J, R, normals, rows, smp.lam, lower_hemisphere(big),
+                    order, big, 2.0 * math.pi / smp.samples, T, coeffs)
+    return T, coeffs
 
 
 def ray_weights(glossy: np.ndarray, J: np.ndarray, smp: Any) -> NDArray[np.float64]:
@@ -113,40 +117,67 @@ def ray_weights(glossy: np.ndarray, J: np.ndarray, smp: Any) -> NDArray[np.float
 
 
 @jit
-def _hits_kernel(prim, u, v, D, fnormal, twin, rows, S, ptr, face, bary, dirs):
+def _hits_kernel(prim, u, v, D, W, fnormal, twin, lo, rows, S, own_face, own_slot, ptr, face,
+                 bary, dirs):
     """The gathering hits of the glossy vertices ``rows`` (CSR: ptr (G_b + 1,), face
-    (n,) int32, bary (n, 3) float32 summing to 1, dirs (n, 3) float32). Returns n."""
+    (n,) int32, bary (n, 3) float32 summing to the hit's share, dirs (n, 3) float32).
+    A ray's share W[r] goes to the face it hits; its share 1 - W[r] (face limit,
+    :mod:`prt.geometry.fans`) is a hit on the vertex's own face at the vertex itself:
+    face ``own_face[v]``, all of it on corner ``own_slot[v]``. Returns n."""
     n = 0
     ptr[0] = 0
     for g in range(rows.shape[0]):
         b = rows[g]
         for k in range(S):
             r = b * S + k
-            p, w0, w1, w2 = gathering_hit(prim, u, v, D, fnormal, twin, r, 1.0)
-            if p < 0:
-                continue
-            face[n] = p
-            bary[n, 0] = w0
-            bary[n, 1] = w1
-            bary[n, 2] = w2
-            dirs[n, 0] = D[r, 0]
-            dirs[n, 1] = D[r, 1]
-            dirs[n, 2] = D[r, 2]
-            n += 1
+            p, w0, w1, w2 = gathering_hit(prim, u, v, D, fnormal, twin, r, W[r])
+            if p >= 0 and W[r] > 0.0:
+                face[n] = p
+                bary[n, 0] = w0
+                bary[n, 1] = w1
+                bary[n, 2] = w2
+                n = _direction(D, r, dirs, n)
+            if W[r] < 1.0:
+                face[n] = own_face[lo + b]
+                for q in range(3):
+                    bary[n, q] = 1.0 - W[r] if q == own_slot[lo + b] else 0.0
+                n = _direction(D, r, dirs, n)
         ptr[g + 1] = n
     return n
 
 
-def hits(result: Hits, D: np.ndarray, geometry: Any, rows: np.ndarray, S: int) -> dict[str, np.ndarray]:
-    """The gathering hits of a chunk's glossy vertices: dict of ``hptr``, ``hface``,
-    ``hbary``, ``hdir`` (see :func:`_hits_kernel`)."""
-    m = int(np.count_nonzero(result.prim.reshape(-1, S)[rows] >= 0)) if rows.size else 0
+@jit
+def _direction(D, r, dirs, n):
+    """dirs[n] = D[r]; n + 1."""
+    dirs[n, 0] = D[r, 0]
+    dirs[n, 1] = D[r, 1]
+    dirs[n, 2] = D[r, 2]
+    return n + 1
+
+
+def hits(result: Hits, D: np.ndarray, W: np.ndarray, geometry: Any, lo: int, rows: np.ndarray,
+         S: int) -> dict[str, np.ndarray]:
+    """The gathering hits of a chunk's glossy vertices (vertices lo.. of ``geometry``):
+    dict of ``hptr``, ``hface``, ``hbary``, ``hdir`` (see :func:`_hits_kernel`); ``W``
+    (B S,) the rays' face-limit weights (all 1 for the vertex point), base order."""
+    if rows.size:
+        pick = (np.arange(result.prim.shape[0]).reshape(-1, S)[rows]).reshape(-1)
+        m = int(np.count_nonzero(result.prim[pick] >= 0) + np.count_nonzero(W[pick] < 1.0))
+    else:
+        m = 0
     ptr = np.empty(rows.shape[0] + 1, dtype=np.int64)
     face = np.empty(m, np.int32)
     bary = np.empty((m, 3), np.float32)
     dirs = np.empty((m, 3), np.float32)
-    n = _hits_kernel(result.prim, result.u, result.v, D, geometry.fnormal,
-                     geometry.face_twin, rows, S, ptr, face, bary, dirs)
+    fans = geometry.fans
+    if fans is None:  # every weight is 1: no hit on the vertex's own face
+        own_face = own_slot = np.zeros(geometry.positions.shape[0], np.int64)
+    else:
+        first = np.minimum(fans.ptr[:-1], max(fans.face.shape[0] - 1, 0))
+        own_face, own_slot = fans.face[first], fans.slot[first]
+    n = _hits_kernel(result.prim, result.u, result.v, D, W, geometry.fnormal,
+                     geometry.face_twin, lo, rows, S, own_face, own_slot, ptr, face, bary,
+                     dirs)
     return {"hptr": ptr, "hface": face[:n].copy(), "hbary": bary[:n].copy(),
             "hdir": dirs[:n].copy()}
 

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 import prt
 from prt.constants import N_BASE_SETS
 from prt.errors import PrtError
+from prt.geometry.fans import Fans
 from prt.geometry.mesh import face_areas
 from prt.geometry.rays import ray_origins, trace_origin
 from prt.geometry.twins import TwinLayer
@@ -139,6 +140,9 @@ class Geometry:
     fnormal : (F_traced, 3) float64, winding normals (unnormalised) of the traced faces
     face_twin : (F,) int32, the twin layer
     glossy : (V,) bool, vertices that get transfer matrices
+    fans : :class:`prt.geometry.fans.Fans` or None, the faces around each vertex when
+        vertex transfer is the face limit (``vertex_transfer = "face_limit"``), None for
+        the transfer of the vertex point
     """
 
     key: str
@@ -151,16 +155,19 @@ class Geometry:
     fnormal: np.ndarray
     face_twin: np.ndarray
     glossy: np.ndarray
+    fans: Fans | None = None
 
     @classmethod
-    def of(cls, arrays: MeshArrays) -> Geometry:
+    def of(cls, arrays: MeshArrays, vertex_transfer: str = "point") -> Geometry:
+        """The geometry of ``arrays``, with the vertex fans for ``"face_limit"``."""
         P = arrays.positions - trace_origin(arrays.positions)
         origins, eps = ray_origins(P, arrays.faces, arrays.normals)
         traced = np.ascontiguousarray(arrays.faces[:arrays.twins.n_traced])
         return cls(key=arrays.hash(), positions=P, normals=arrays.normals, origins=origins,
                    eps=eps, faces=arrays.faces, traced_faces=traced,
                    fnormal=face_areas(P, traced)[1], face_twin=arrays.twins.face_twin,
-                   glossy=arrays.glossy)
+                   glossy=arrays.glossy,
+                   fans=Fans.of(P, arrays.faces) if vertex_transfer == "face_limit" else None)
 
 
 def chunk_vertices(n_vertices: int, samples: int, chunk_rays: int | None = None) -> int:
@@ -198,13 +205,15 @@ class Plan:
         """The plan estimating vertices start..V-1 (all by default) of ``arrays``."""
         V = arrays.positions.shape[0]
         per = chunk_vertices(V - start, settings.samples, chunk_rays)
-        geometry = Geometry.of(arrays)
+        geometry = Geometry.of(arrays, settings.vertex_transfer)
         key = {"prt_version": prt.__version__, "mesh": geometry.key,
                "order": settings.order, "mode": settings.mode, "samples": settings.samples,
                "seed": settings.seed, "chunk": per, "n_sets": N_BASE_SETS,
                "origins": ORIGINS_VERSION}
         if start:
             key["start"] = start
+        if settings.vertex_transfer != "point":  # the point's chunks keep their keys
+            key["vertex_transfer"] = settings.vertex_transfer
         bounds = [(lo, min(V, lo + per)) for lo in range(start, V, per)]
         return cls(geometry, settings, bounds, key)
 

@@ -63,14 +63,14 @@ def _rays_kernel(P, N, eps, lo, hi, base, ubase, cast, ucast, glossy, seed, O, D
 
 
 @jit
-def minority_blocked(free: np.ndarray, b: int, S: int) -> bool:
-    """Whether at most half of vertex b's S rays are blocked: then its blocked rays are
+def minority_blocked(vis: np.ndarray, b: int, S: int) -> bool:
+    """Whether at most half of vertex b's S rays are blocked (the blocked share of a
+    ray being 1 - vis, ``vis`` its visibility in [0, 1]): then the blocked shares are
     the minority set to integrate (module docstring)."""
-    n_blocked = 0
+    blocked = 0.0
     for k in range(S):
-        if not free[b * S + k]:
-            n_blocked += 1
-    return 2 * n_blocked <= S
+        blocked += 1.0 - vis[b * S + k]
+    return 2.0 * blocked <= S
 
 
 @jit
@@ -124,23 +124,25 @@ def cast_order(base: np.ndarray, cells: int = 8) -> NDArray[np.int64]:
 
 
 @jit
-def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
+def _project_kernel(vis, base, J, R, normals, lam, control, order, scale, out):
     """SH projection of each vertex's samples (B = out.shape[0] vertices, S each).
 
-    Integrates the minority set: with few blocked rays, out = lam_l y_lm(n) - scale *
-    sum over blocked y(w) (the closed-form cosine lobe about ``normals[b]``, Funk–Hecke
-    eigenvalues ``lam`` (order,), as a control variate: exact when nothing is
-    blocked); otherwise out =
-    scale * sum over free y(w) (exactly zero when everything is blocked). Directions
-    w = R[b] base[J[b], k] are rebuilt in float64. ``control`` False forces the plain
-    free-ray sum (used to measure the quadrature error alone).
+    ``vis`` (B S,) float64 in [0, 1] is each ray's visibility: 0 or 1 for the point
+    itself, the face-limit weight W(w) where the ray is free
+    (:mod:`prt.geometry.fans`). Integrates the minority set: with little blocked,
+    out = lam_l y_lm(n) - scale * sum of (1 - vis) y(w) (the closed-form cosine lobe
+    about ``normals[b]``, Funk–Hecke eigenvalues ``lam`` (order,), as a control variate:
+    exact when nothing is blocked); otherwise out = scale * sum of vis y(w) (exactly
+    zero when everything is blocked). For 0/1 visibilities these are the sums over
+    the blocked and the free rays, bit for bit. Directions w = R[b] base[J[b], k] are
+    rebuilt in float64. ``control`` False forces the plain visible-ray sum (used to
+    measure the quadrature error alone).
     """
     S = base.shape[1]
     C = order * order
     y = np.empty(C)
     for b in range(out.shape[0]):
-        use_blocked = control and minority_blocked(free, b, S)
-        sign = -scale if use_blocked else scale
+        use_blocked = control and minority_blocked(vis, b, S)
         if use_blocked:
             eval_into(normals[b, 0], normals[b, 1], normals[b, 2], order, y)
             zonal_into(lam, y, order, out[b])
@@ -149,12 +151,14 @@ def _project_kernel(free, base, J, R, normals, lam, control, order, scale, out):
                 out[b, i] = 0.0
         j = J[b]
         for k in range(S):
-            if free[b * S + k] == use_blocked:
+            a = vis[b * S + k]
+            wk = -scale * (1.0 - a) if use_blocked else scale * a
+            if wk == 0.0:
                 continue
             x, yy, z = frame_dir(R, b, base, j, k)
             eval_into(x, yy, z, order, y)
             for i in range(C):
-                out[b, i] += sign * y[i]
+                out[b, i] += wk * y[i]
 
 
 def unshadowed(normals: ArrayLike, order: int) -> NDArray[np.float64]:
@@ -220,12 +224,12 @@ class Sampler:
                            out.reshape(x.shape[0], -1))
         return out
 
-    def project(self, free: np.ndarray, R: np.ndarray, J: np.ndarray,
+    def project(self, vis: np.ndarray, R: np.ndarray, J: np.ndarray,
                 normals: np.ndarray) -> NDArray[np.float64]:
-        """(B, C) transfer of B vertices with unit ``normals`` (B, 3) from ``free``
-        ((B*S,) bool, base order)."""
+        """(B, C) transfer of B vertices with unit ``normals`` (B, 3) from ``vis``
+        ((B*S,) float64 visibility in [0, 1], base order: :func:`_project_kernel`)."""
         out = np.empty((R.shape[0], self.order * self.order))
-        _project_kernel(free, self.base, J, R, normals, self.lam, True, self.order,
+        _project_kernel(vis, self.base, J, R, normals, self.lam, True, self.order,
                         math.pi / self.samples, out)
         return out
 
@@ -246,7 +250,7 @@ def unshadowed_mc(normals: ArrayLike, order: int, samples: int, seed: int = 0) -
     _, _, R, J = smp.rays(np.zeros_like(N), N, np.zeros(V), 0, V, seed)
     # every ray free, no control variate: the plain estimate (pi/S) sum y(w)
     out = np.empty((V, order * order))
-    _project_kernel(np.ones(V * samples, dtype=np.bool_), smp.base, J, R, N, smp.lam, False,
+    _project_kernel(np.ones(V * samples), smp.base, J, R, N, smp.lam, False,
                     order, math.pi / samples, out)
     return out
 

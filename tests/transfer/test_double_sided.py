@@ -107,7 +107,8 @@ def test_twin_gather_remaps_barycentrics():
     vals = np.empty(3 * S)
     slot = np.full(len(mesh.positions), -1, np.int64)
     nnz = estimators._hit_rows_kernel(hits.prim, hits.u, hits.v, D, mesh.faces, fn,
-                                    mesh.twins.face_twin.astype(np.int64), np.full(S, 1.0 / S), slot,
+                                    mesh.twins.face_twin.astype(np.int64), np.full(S, 1.0 / S),
+                                    np.ones(S), 3, slot,
                                     indptr, cols,
                                     vals)
     assert set(cols[:nnz]) <= {4, 5, 6}

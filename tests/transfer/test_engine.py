@@ -139,9 +139,11 @@ def test_kernels_match_their_python_versions(scene):
     for a, b in zip(*outs, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-7)
     O, D, R, J = outs[0]
-    free = np.arange(32) % 3 != 0
+    # 0/1 visibility of the point, and fractional face-limit visibility
+    free = np.where(np.arange(32) % 3 != 0, 1.0, 0.0)
+    frac = free * np.linspace(0.2, 1.0, 32)
     nb = np.ascontiguousarray(N[3:7])
-    for control in (True, False):
+    for control, free in ((True, free), (False, free), (True, frac), (False, frac)):
         o1, o2 = np.empty((4, 9)), np.empty((4, 9))
         sampler._project_kernel(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4, o1)
         sampler._project_kernel.py_func(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4,
@@ -157,7 +159,9 @@ def test_kernels_match_their_python_versions(scene):
     for k in (estimators._hit_rows_kernel, estimators._hit_rows_kernel.py_func):
         ip, c, w = np.empty(5, np.int64), np.empty(96, np.int32), np.empty(96)
         slot = np.full(len(P), -1, np.int64)
-        nnz = k(prim, u, v, D, scene.faces, fn, twin, np.full(32, 1.0 / 8), slot, ip, c, w)
+        W = np.where(np.arange(32) % 5 == 0, 0.75, 1.0)  # face-limit shares to the vertex
+        nnz = k(prim, u, v, D, scene.faces, fn, twin, np.full(32, 1.0 / 8), W, 3, slot, ip,
+                c, w)
         assert np.all(slot == -1)  # the workspace is left clean for the next chunk
         res.append((ip.copy(), c[:nnz].copy(), w[:nnz].copy()))
     for a, b in zip(*res, strict=True):
