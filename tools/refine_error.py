@@ -21,6 +21,12 @@ render (the *noise floor* printed with the table).
 
     .venv/bin/python tools/refine_error.py [--size 96] [--spp 2048] [--samples 1024]
         [--images docs/images/refine.png] [--json out/refine_error.json]
+        [--vertex-transfer point,face_limit] [--unrefined-only]
+
+``--vertex-transfer`` takes one or more vertex definitions
+(:data:`prt.settings.VERTEX_TRANSFERS`), each measured against the same reference
+renders; ``--unrefined-only`` measures the meshes as built only (the comparison of the
+definitions, README "Vertex transfer").
 
 The affordable defaults (96 px, 4096 reference samples per pixel, 1024 transfer rays
 per vertex) take about fifteen minutes on two shared cores.
@@ -48,7 +54,7 @@ from prt.lighting.light import from_envmap  # noqa: E402
 from prt.render import image  # noqa: E402
 from prt.render.renderer import Renderer  # noqa: E402
 from prt.render.vbuffer import VisibilityBuffer  # noqa: E402
-from prt.settings import Refinement  # noqa: E402
+from prt.settings import DEFAULT_VERTEX_TRANSFER, Refinement  # noqa: E402
 from prt.sh.basis import evaluate  # noqa: E402
 from prt.transfer.compute import compute  # noqa: E402
 from prt.transfer.refine import ROUND_GROWTH, choose, refine  # noqa: E402
@@ -139,6 +145,41 @@ def rel_rmse(img, ref1, ref2, ok):
     return e, (se / (2.0 * math.sqrt(sq)) / norm if sq > se else math.sqrt(se) / norm)
 
 
+def _measure(mesh, st, V0, cam, light, ref, ref2, ok, args, name, pictures, suffix):
+    """The rows of one vertex definition: unrefined, and (unless --unrefined-only)
+    adaptive and uniform at 2x and 4x; prints them and the same-run ratios."""
+    rows = {}
+    base = compute(mesh, st, threads=args.threads)
+    runs = [("unrefined", 1, mesh, base.coeffs, "")]
+    for factor in () if args.unrefined_only else (2, 4):
+        ad = refine(mesh, st.override(refine=Refinement(factor * V0, 1e-3)),
+                    threads=args.threads)
+        runs.append(("adaptive", factor, ad.mesh, ad.result.coeffs, ad.summary()))
+        um = uniform(mesh, factor * V0)
+        runs.append(("uniform", factor, um, compute(um, st, threads=args.threads).coeffs, ""))
+    for method, factor, m, coeffs, summary in runs:
+        img = prt_image(m, coeffs, st.kind, cam, light)
+        e, se = rel_rmse(img, ref, ref2, ok)
+        raw = float(np.linalg.norm(img.reshape(-1, 3)[ok] - ref) / np.linalg.norm(ref))
+        rows[f"{method} {factor}x{suffix}"] = {
+            "vertices": int(m.positions.shape[0]), "rel_rmse": e, "std_error": se,
+            "rel_rmse_against_one_noisy_render": raw, "summary": summary,
+            "vertex_transfer": st.vertex_transfer}
+        if factor != 2:
+            pictures.append((name, method, m, coeffs, st.kind, cam, light))
+        print(f"{name:8s} {st.vertex_transfer:10s} {method:9s} {factor}x "
+              f"{m.positions.shape[0]:7d} vertices rel RMSE {e:.4f} +- {se:.4f} (against one "
+              f"noisy render {raw:.4f}) {summary}", flush=True)
+    if not args.unrefined_only:
+        u = rows[f"unrefined 1x{suffix}"]["rel_rmse"]
+        for f in (2, 4):
+            a = rows[f"adaptive {f}x{suffix}"]["rel_rmse"]
+            un = rows[f"uniform {f}x{suffix}"]["rel_rmse"]
+            print(f"{name} ({st.vertex_transfer}): {f}x vertices: unrefined / adaptive error "
+                  f"{u / a:.2f}, uniform / adaptive {un / a:.2f}", flush=True)
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=96)
@@ -151,7 +192,12 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--cache", default=None,
                     help="keep the reference renders in this folder for later runs")
+    ap.add_argument("--vertex-transfer", default=DEFAULT_VERTEX_TRANSFER,
+                    help="comma-separated vertex definitions to measure")
+    ap.add_argument("--unrefined-only", action="store_true",
+                    help="measure the meshes as built only")
     args = ap.parse_args(argv)
+    definitions = args.vertex_transfer.split(",")
     report, pictures = {}, []
     for name in args.scenes.split(","):
         sc = scenemod.load(ROOT / "scenes" / f"{name}.toml")
@@ -176,33 +222,10 @@ def main(argv=None):
         noise = float(np.linalg.norm(ref - ref2) / np.linalg.norm(ref) / math.sqrt(2))
         t_ref = time.perf_counter() - t0
         rows = {}
-        base = compute(mesh, st, threads=args.threads)
-        runs = [("unrefined", 1, mesh, base.coeffs, "")]
-        for factor in (2, 4):
-            ad = refine(mesh, st.override(refine=Refinement(factor * V0, 1e-3)),
-                        threads=args.threads)
-            runs.append(("adaptive", factor, ad.mesh, ad.result.coeffs, ad.summary()))
-            um = uniform(mesh, factor * V0)
-            runs.append(("uniform", factor, um, compute(um, st, threads=args.threads).coeffs,
-                         ""))
-        for method, factor, m, coeffs, summary in runs:
-            img = prt_image(m, coeffs, st.kind, cam, light)
-            e, se = rel_rmse(img, ref, ref2, ok)
-            raw = float(np.linalg.norm(img.reshape(-1, 3)[ok] - ref) / np.linalg.norm(ref))
-            rows[f"{method} {factor}x"] = {
-                "vertices": int(m.positions.shape[0]), "rel_rmse": e, "std_error": se,
-                "rel_rmse_against_one_noisy_render": raw, "summary": summary}
-            if factor != 2:
-                pictures.append((name, method, m, coeffs, st.kind, sc.camera, light))
-            print(f"{name:8s} {method:9s} {factor}x {m.positions.shape[0]:7d} vertices "
-                  f"rel RMSE {e:.4f} +- {se:.4f} (against one noisy render {raw:.4f}) "
-                  f"{summary}", flush=True)
-        u = rows["unrefined 1x"]["rel_rmse"]
-        for f in (2, 4):
-            a = rows[f"adaptive {f}x"]["rel_rmse"]
-            un = rows[f"uniform {f}x"]["rel_rmse"]
-            print(f"{name}: {f}x vertices: unrefined / adaptive error {u / a:.2f}, "
-                  f"uniform / adaptive {un / a:.2f}", flush=True)
+        for vt in definitions:
+            rows.update(_measure(mesh, st.override(vertex_transfer=vt), V0, cam, light,
+                                 ref, ref2, ok, args, name, pictures,
+                                 suffix="" if len(definitions) == 1 else f" {vt}"))
         report[name] = {"vertices": V0, "noise_floor": noise, "reference_seconds": t_ref,
                         "size": args.size, "spp": args.spp, "samples": args.samples,
                         "rows": rows}

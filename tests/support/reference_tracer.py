@@ -263,6 +263,65 @@ class ReferenceTracer:
             return L
         return L, rho * E.std(axis=1, ddof=1) / math.sqrt(samples)
 
+    def ring_radiance(self, vertices, normals, albedo, env, samples, bounces, radius=0.02,
+                      seed=0, with_error=False):
+        """Outgoing radiance (P, 3) of the *surface around* mesh vertices: the mean over
+        a small circle on the surface about each vertex, the limit a per-pixel renderer
+        reaches at the vertex (prt's ``vertex_transfer = "face_limit"``).
+
+        ``vertices`` (P,) indices into this tracer's vertices; ``normals`` (V, 3) the
+        mesh's vertex normals, interpolated barycentrically at each point (renormalised);
+        ``albedo`` (P, 3). Every sample draws its own point: an angle uniform over the
+        vertex's full angle around it (the corner angles of the faces that use the
+        vertex index, so a crease-split vertex keeps to its own faces), the point at
+        distance ``radius`` times the vertex's shortest edge inside the face the angle
+        falls in; then one cosine-sampled walk from it, as :meth:`radiance`. The radius
+        must be large against the ray offset (``self.eps``) so that a ray leaving the
+        point below its own face's plane does hit that face.
+        """
+        rng = np.random.default_rng(seed)
+        idx = np.asarray(vertices, np.int64)
+        nrm_v = np.asarray(normals, np.float64)
+        pts = np.empty((idx.size * samples, 3))
+        nrm = np.empty((idx.size * samples, 3))
+        for i, vtx in enumerate(idx):
+            pts[i * samples:(i + 1) * samples], nrm[i * samples:(i + 1) * samples] = \
+                self._ring_points(rng, vtx, nrm_v, samples, radius)
+        E = self._walk(rng, pts, nrm, env, 1, bounces).reshape(idx.size, samples, 3)
+        rho = np.asarray(albedo, np.float64).reshape(-1, 3)
+        L = rho * E.mean(axis=1)
+        if not with_error:
+            return L
+        return L, rho * E.std(axis=1, ddof=1) / math.sqrt(samples)
+
+    def _ring_points(self, rng, vtx, normals, samples, radius):
+        """``samples`` random points (and interpolated unit normals) on the circle of
+        :meth:`ring_radiance` about vertex index ``vtx``."""
+        rows, cols = np.nonzero(self.f == vtx)
+        if rows.size == 0:
+            raise ValueError(f"vertex {vtx} is used by no face")
+        p = self.v[vtx]
+        b = self.v[self.f[rows, (cols + 1) % 3]]
+        c = self.v[self.f[rows, (cols + 2) % 3]]
+        ib, ic = self.f[rows, (cols + 1) % 3], self.f[rows, (cols + 2) % 3]
+        eb, ec = b - p, c - p
+        lb, lc = np.linalg.norm(eb, axis=1), np.linalg.norm(ec, axis=1)
+        corner = np.arccos(np.clip(np.sum(eb * ec, axis=1) / (lb * lc), -1.0, 1.0))
+        r = radius * min(lb.min(), lc.min())
+        theta = rng.random(samples) * corner.sum()
+        k = np.minimum(np.searchsorted(np.cumsum(corner), theta, side="right"), rows.size - 1)
+        phi = theta - np.concatenate([[0.0], np.cumsum(corner)])[k]  # angle from edge p->b
+        ua = eb[k] / lb[k, None]
+        along = np.sum(ec[k] * ua, axis=1)
+        perp = ec[k] - along[:, None] * ua
+        h = np.linalg.norm(perp, axis=1)
+        t = r * np.sin(phi) / h  # barycentric weight of c
+        s = (r * np.cos(phi) - t * along) / lb[k]  # of b
+        q = p + s[:, None] * eb[k] + t[:, None] * ec[k]
+        n = ((1 - s - t)[:, None] * normals[vtx] + s[:, None] * normals[ib[k]]
+             + t[:, None] * normals[ic[k]])
+        return q, n / np.linalg.norm(n, axis=1, keepdims=True)
+
     def glossy_radiance(self, points, normals, view, diffuse, specular, exponent, env, order,
                         samples, bounces=None, seed=0):
         """Band-limited glossy outgoing radiance and its standard error, both (P, 3).
