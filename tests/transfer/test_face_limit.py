@@ -131,7 +131,7 @@ def test_a_flat_mesh_is_unchanged_bit_for_bit(mode, glossy):
     if glossy:
         shiny = np.arange(mesh.positions.shape[0]) < len(gv)
         mesh = SimpleNamespace(**{**vars(mesh), "glossy": shiny,
-                                  "specular": np.where(shiny[:, None], 0.3, 0.0),
+                                  "specular": np.where(shiny[:, None], [0.3, 0.3, 0.3], 0.0),
                                   "exponent": np.where(shiny, 8.0, 0.0)})
     a = compute(mesh, _st(mode, "point", samples=256), threads=1)
     b = compute(mesh, _st(mode, "face_limit", samples=256), threads=1)
