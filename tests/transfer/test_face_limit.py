@@ -168,6 +168,16 @@ def test_the_dc_term_on_a_dihedral_ridge_follows_in_closed_form():
     np.testing.assert_allclose(inter, want / (1 - rho * s), rtol=3e-3)
     pinter = _dc(compute(mesh, _st("interreflected", "point", samples=4096), threads=1), mid)
     np.testing.assert_allclose(pinter, math.sqrt(math.pi) / 2, rtol=1e-6)  # sees no face
+    # glossy (shadowed): the visibility is 1 but for the two wedges (solid angle 2 beta
+    # each, weighed 1/2): M_00,00 = (4 pi - 2 beta) y_00^2 = 1 - beta / (2 pi); the
+    # point's 1
+    V = mesh.positions.shape[0]
+    shiny = SimpleNamespace(**{**vars(mesh), "glossy": np.ones(V, bool),
+                               "specular": np.full((V, 3), 0.3), "exponent": np.full(V, 8.0)})
+    for vt, want_m in (("face_limit", 1 - BETA / (2 * math.pi)), ("point", 1.0)):
+        g = compute(shiny, _st(vt=vt, samples=4096), threads=1).coeffs
+        m00 = g.matrix[g.rows[mid], 0, 0]
+        assert m00 == pytest.approx(want_m, rel=1e-3 if vt == "face_limit" else 1e-6), vt
 
 
 @pytest.fixture(scope="module")
