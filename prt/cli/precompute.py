@@ -29,7 +29,13 @@ from prt.compress.transfer import check as check_compression
 from prt.errors import ParamError, PrtError
 from prt.io import scene as scenemod
 from prt.io import transferfile
-from prt.settings import DEFAULT_REFINE_TOLERANCE, MODES, Refinement, check_cluster
+from prt.settings import (
+    DEFAULT_REFINE_TOLERANCE,
+    MODES,
+    VERTEX_TRANSFERS,
+    Refinement,
+    check_cluster,
+)
 from prt.transfer import footprint
 from prt.transfer.distributed import WorkersLost
 from prt.transfer.executor import ThreadExecutor
@@ -69,6 +75,10 @@ def register(subparsers: Subparsers) -> argparse.ArgumentParser:
     g.add_argument("--tolerance", type=float,
                    help="bounce until a bounce adds less than this fraction")
     p.add_argument("--seed", type=int, help="sampling seed; scene default")
+    p.add_argument("--vertex-transfer", choices=VERTEX_TRANSFERS,
+                   help="what a vertex's transfer is: face_limit (the surface just inside "
+                        "its faces, as a per-pixel renderer sees it) or point (the vertex "
+                        "point itself); scene default")
     p.add_argument("--refine", metavar="N[,t]",
                    help="refine the mesh where the transfer changes most, to at most N "
                         "vertices, until no edge changes by more than t (default "
@@ -97,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     # the flags override the scene's [transfer] table (a flag's ParamError names the flag)
     st = sc.transfer.override(order=args.order, mode=args.mode, samples=args.samples,
                               bounces=args.bounces, tolerance=args.tolerance, seed=args.seed,
+                              vertex_transfer=args.vertex_transfer,
                               refine=None if args.refine is None else
                               Refinement.of(args.refine))
     # the flags override the scene's cluster too; --threads runs here whatever it says

@@ -142,8 +142,9 @@ def test_kernels_match_their_python_versions(scene):
     # 0/1 visibility of the point, and fractional face-limit visibility
     free = np.where(np.arange(32) % 3 != 0, 1.0, 0.0)
     frac = free * np.linspace(0.2, 1.0, 32)
+    point = free
     nb = np.ascontiguousarray(N[3:7])
-    for control, free in ((True, free), (False, free), (True, frac), (False, frac)):
+    for control, free in ((True, point), (False, point), (True, frac), (False, frac)):
         o1, o2 = np.empty((4, 9)), np.empty((4, 9))
         sampler._project_kernel(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4, o1)
         sampler._project_kernel.py_func(free, smp.base, J, R, nb, smp.lam, control, 3, 0.4,

@@ -249,3 +249,8 @@ def test_refinement_keeps_the_definition():
     assert np.count_nonzero(~ridge) > 0
     want = math.sqrt(math.pi) * (1 + math.cos(BETA)) / 4
     np.testing.assert_allclose(dc, want, rtol=1e-2)
+
+
+def test_an_unknown_definition_is_a_parameter_error():
+    with pytest.raises(ParamError, match="vertex_transfer must be one of face_limit, point"):
+        TransferSettings(vertex_transfer="corner")
