@@ -54,3 +54,36 @@ def test_integrating_sphere_geometric_series():
     assert abs(f_mesh - f) < 0.01
     L = dark.radiance(p, n, np.full((2, 3), rho), white, 20000, 3, seed=9)
     assert np.all(np.abs(L[:, 0] - rho * f_mesh) < 4 * rho * math.sqrt(f_mesh / 20000))
+
+
+def test_circle_average_at_a_ridge_and_on_a_flat_fan():
+    """ring_radiance: about a vertex on a convex ridge whose normal bisects two faces
+    tilted by b, every point of the small circle lies inside one face, with (in the limit)
+    the vertex's normal: its own face hides the wedge of directions between that normal's
+    hemisphere and the face's plane, (1 - cos b) / 2 of the cosine. Under a white sky
+    (no bounce) the circle average is rho (1 + cos b) / 2; a point on the ridge itself
+    sees the whole sky (rho). On a flat fan the circle sees what the point sees."""
+    b = math.radians(30.0)
+    P = np.array([[-1, 0, 0], [1, 0, 0], [-1, -math.cos(b), -math.sin(b)],
+                  [1, -math.cos(b), -math.sin(b)], [-1, math.cos(b), -math.sin(b)],
+                  [1, math.cos(b), -math.sin(b)], [0, 0, 0]], float)
+    F = np.array([[6, 2, 3], [6, 3, 1], [6, 0, 2], [6, 5, 4], [6, 1, 5], [6, 4, 0]])
+    up = np.tile([0.0, 0.0, 1.0], (len(P), 1))
+    tr = ReferenceTracer(P, F, np.full((len(F), 3), 0.5))
+    n = 40000
+    L, se = tr.ring_radiance([6], up, np.full((1, 3), 0.5), white, n, 0, seed=1,
+                             with_error=True)
+    want = 0.5 * (1 + math.cos(b)) / 2
+    assert abs(L[0, 0] - want) < 4 * se[0, 0] + 1e-3, (L, want)
+    at = tr.radiance(P[[6]], up[[6]], np.full((1, 3), 0.5), white, 1000, 0, seed=1)
+    assert np.allclose(at, 0.5)  # the point itself: nothing above it
+    # bounces: a ray that leaves below its own face's plane hits that face beside the
+    # point and gathers from it (rho times more light there: the series 1 + rho s + ...)
+    L1 = tr.ring_radiance([6], up, np.full((1, 3), 0.5), white, n, 1, seed=2)
+    assert L1[0, 0] > L[0, 0] + 10 * se[0, 0]
+    flat = P.copy()
+    flat[:, 2] = 0.0
+    fl = ReferenceTracer(flat, F, np.full((len(F), 3), 0.5))
+    L, _ = fl.ring_radiance([6], up, np.full((1, 3), 0.5), white, 2000, 0, seed=1,
+                            with_error=True)
+    assert np.allclose(L, 0.5)
