@@ -7,8 +7,10 @@ vector kinds), ``positions`` (V, 3) float64, ``normals`` (V, 3) float32, ``faces
 int32, ``albedo`` (V, 3) float32, ``object_id`` (V,) int32, ``order``, ``mode``,
 ``samples``, ``bounces``, ``seed``, ``scene_hash``; also ``double_sided`` (F,) bool,
 ``object_names`` (K,) str, ``face_twin`` (F,) int32 and ``n_traced_faces`` (the twin
-layer of double-sided surfaces, :mod:`prt.geometry.twins`). Every entry is a plain
-``.npy`` member (no pickles), readable by ``numpy.load``.
+layer of double-sided surfaces, :mod:`prt.geometry.twins`); ``vertex_transfer`` when
+it is not ``"point"`` (a file without it holds the vertex points' transfer, as every
+file written before the setting existed). Every entry is a plain ``.npy`` member (no
+pickles), readable by ``numpy.load``.
 
 Format version 3 stores the kind explicitly; version-2 files (no ``kind``) still load,
 their kind being the one their mode produces (:data:`prt.settings.MODE_KIND`).
@@ -36,7 +38,7 @@ from prt.errors import PrtError
 from prt.geometry.twins import TwinLayer
 from prt.geometry.world import SceneMesh, Surface
 from prt.kinds import registry
-from prt.settings import MODE_KIND, MODES
+from prt.settings import MODE_KIND, MODES, VERTEX_TRANSFERS
 from prt.types import PathLike
 
 #: Bump when the layout or meaning of any entry changes. 2: twin layer (face_twin,
@@ -75,6 +77,8 @@ class TransferData(Surface):
     format_version : int
     twins : prt.geometry.twins.TwinLayer, default: none (every face traced)
     kind : str, the transfer kind (default: the one ``mode`` produces)
+    vertex_transfer : str, the vertex definition
+        (:attr:`prt.settings.TransferSettings.vertex_transfer`)
     """
 
     coeffs: Any  # the plain form of ``kind``: an array, or the kind's structured transfer
@@ -92,6 +96,7 @@ class TransferData(Surface):
     # mode's kind): after construction neither is None
     twins: TwinLayer = None  # type: ignore[assignment]
     kind: str = None  # type: ignore[assignment]
+    vertex_transfer: str = "point"
 
     @classmethod
     def from_result(cls, mesh: SceneMesh, result: Any, scene_hash: str, coeffs: Any = None) -> TransferData:
@@ -110,7 +115,7 @@ class TransferData(Surface):
             object_id=mesh.object_id, double_sided=mesh.double_sided,
             object_names=mesh.names, order=st.order, mode=st.mode, samples=st.samples,
             bounces=result.bounces, seed=st.seed, scene_hash=scene_hash,
-            twins=twins, kind=result.kind)
+            twins=twins, kind=result.kind, vertex_transfer=st.vertex_transfer)
 
     def __post_init__(self) -> None:
         if not isinstance(getattr(self.coeffs, "kind", None), str):  # a bare array
@@ -211,6 +216,8 @@ def save(path: PathLike, data: TransferData) -> None:
         "face_twin": data.twins.face_twin,
         "n_traced_faces": np.int64(data.twins.n_traced),
     }
+    if data.vertex_transfer != "point":  # files of the point keep their bytes
+        members["vertex_transfer"] = np.str_(data.vertex_transfer)
     with atomic.atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
             for name, arr in members.items():
@@ -297,6 +304,10 @@ def _read(path, zf, scene_hash):
         raise PrtError(f"{path}: scene hash {file_hash[:12]}... does not match the "
                        f"scene's {scene_hash[:12]}... (the scene or a mesh changed "
                        "since the precompute): re-run prt precompute")
+    vertex_transfer = str(z("vertex_transfer")) if "vertex_transfer" in files else "point"
+    if vertex_transfer not in VERTEX_TRANSFERS:
+        raise PrtError(f"{path}: unknown vertex_transfer {vertex_transfer!r} (this prt "
+                       f"knows {', '.join(VERTEX_TRANSFERS)})")
     try:
         return TransferData(
             coeffs=kind.from_members(z), positions=z("positions"), normals=z("normals"),
@@ -306,6 +317,7 @@ def _read(path, zf, scene_hash):
             bounces=int(z("bounces")), seed=int(z("seed")), scene_hash=file_hash,
             prt_version=str(z("prt_version")), convention=convention,
             format_version=version, kind=kind_name,
-            twins=TwinLayer(z("face_twin"), int(z("n_traced_faces"))))
+            twins=TwinLayer(z("face_twin"), int(z("n_traced_faces"))),
+            vertex_transfer=vertex_transfer)
     except PrtError as exc:  # inconsistent contents: say which file
         raise PrtError(f"{path}: corrupt transfer file: {exc}") from None

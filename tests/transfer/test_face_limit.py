@@ -254,3 +254,18 @@ def test_refinement_keeps_the_definition():
 def test_an_unknown_definition_is_a_parameter_error():
     with pytest.raises(ParamError, match="vertex_transfer must be one of face_limit, point"):
         TransferSettings(vertex_transfer="corner")
+
+
+def test_the_transfer_file_records_the_definition(tmp_path):
+    from prt.io import transferfile
+
+    mesh, _ = _ridge(2)
+    names = []
+    for vt in ("face_limit", "point"):
+        res = compute(mesh, _st(vt=vt, samples=64), threads=1)
+        path = tmp_path / f"{vt}.npz"
+        transferfile.save(path, transferfile.TransferData.from_result(mesh, res, "h"))
+        assert transferfile.load(path).vertex_transfer == vt
+        names.append(set(np.load(path).files))
+    # a point file has no new member: its bytes are those of files written before
+    assert names[0] - names[1] == {"vertex_transfer"}
