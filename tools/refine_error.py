@@ -187,7 +187,9 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=1024, help="transfer rays per vertex")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--scenes", default=",".join(SCENES))
-    ap.add_argument("--images", default=None, help="write the comparison picture here")
+    ap.add_argument("--images", default=None,
+                    help="write the comparison picture here ({scene} in the name: one "
+                         "picture per scene)")
     ap.add_argument("--picture-size", type=int, default=256)
     ap.add_argument("--json", default=None)
     ap.add_argument("--cache", default=None,
@@ -235,7 +237,12 @@ def main(argv=None):
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2))
-    if args.images:
+    if args.images and "{scene}" in args.images:  # one picture per scene
+        for name in args.scenes.split(","):
+            _picture([p for p in pictures if p[0] == name],
+                     args.images.format(scene=name), 1,
+                     {name: report[name]["vertices"]}, args.picture_size)
+    elif args.images:
         _picture(pictures, args.images, len(args.scenes.split(",")),
                  {k: v["vertices"] for k, v in report.items()}, args.picture_size)
 
