@@ -304,7 +304,7 @@ def check_cluster(spec: Any, param: str = "cluster") -> str:
 VERTEX_TRANSFERS = ("face_limit", "point")
 
 #: The default vertex definition (chosen by measurement: README, "Vertex transfer").
-DEFAULT_VERTEX_TRANSFER = "point"
+DEFAULT_VERTEX_TRANSFER = "face_limit"
 
 
 def check_vertex_transfer(value: Any, param: str = "vertex_transfer") -> str:

@@ -49,24 +49,32 @@ def light_coeffs(order):
     return project(sky, order)  # exact for the degree-2 map
 
 
-@pytest.mark.parametrize("mode, bounces, tolerance", [
-    ("shadowed", 0, None), ("interreflected", 2, None),
+@pytest.mark.parametrize("mode, bounces, tolerance, vt", [
+    ("shadowed", 0, None, "face_limit"), ("shadowed", 0, None, "point"),
+    ("interreflected", 2, None, "face_limit"),
     # converged interreflection (the scene default) against a 12-bounce random walk:
     # with albedo <= 0.9 in this open scene the walk's missing tail is far below the noise
-    ("interreflected", 12, 1e-4)])
-def test_prt_matches_path_tracer(scene, mode, bounces, tolerance):
+    ("interreflected", 12, 1e-4, "face_limit")])
+def test_prt_matches_path_tracer(scene, mode, bounces, tolerance, vt):
     mesh, face_albedo, probe = scene
     order, samples = 3, 1024
     res = transfer.compute(mesh, TransferSettings(
         order=order, mode=mode, samples=samples, seed=7,
-        bounces=bounces if tolerance is None else None, tolerance=tolerance))
+        bounces=bounces if tolerance is None else None, tolerance=tolerance,
+        vertex_transfer=vt))
     assert tolerance is None or res.bounces >= 3
     L = light_coeffs(order)
     prt_rad = shade(np.ascontiguousarray(res.coeffs), L, mesh.albedo)[probe]
     tracer = ReferenceTracer(mesh.positions, mesh.faces, face_albedo)
     n_ref = 40000
-    ref = tracer.radiance(mesh.positions[probe], mesh.normals[probe], mesh.albedo[probe],
-                          sky, n_ref, bounces, seed=3)
+    # the tracer evaluates what each definition means: the average over a small circle
+    # about the vertex on the surface (face limit), or the vertex point itself
+    if vt == "face_limit":
+        ref = tracer.ring_radiance(probe, mesh.normals, mesh.albedo[probe], sky, n_ref,
+                                   bounces, seed=3)
+    else:
+        ref = tracer.radiance(mesh.positions[probe], mesh.normals[probe],
+                              mesh.albedo[probe], sky, n_ref, bounces, seed=3)
     # Error budget: the tracer's standard error (radiance <= rho * max L ~ 2 over
     # n_ref cosine samples), PRT's Monte Carlo error (stratified, well under
     # 1/sqrt(samples) of the same scale) and, with bounces, the barycentric

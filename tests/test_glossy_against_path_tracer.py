@@ -66,7 +66,10 @@ def scene():
 @pytest.mark.parametrize(("mode", "bounces"), [("shadowed", None), ("interreflected", 1)])
 def test_glossy_sphere_on_ground_matches_the_reference(scene, mode, bounces):
     mesh, tracer, probe = scene
+    # the tracer evaluates the glossy radiance at the vertex point: prt's point definition
+    # (its face limit is tested in closed form, tests/transfer/test_face_limit.py)
     st = TransferSettings(order=ORDER, mode=mode, samples=PRT_SAMPLES, seed=3,
+                          vertex_transfer="point",
                           **({} if bounces is None else {"bounces": bounces}))
     res = compute(mesh, st)
     assert res.kind == ("glossy" if mode == "shadowed" else "glossy_channel")

@@ -5,9 +5,13 @@ For every scene in ``scenes/`` and every mode, the transfer is computed with the
 own settings but ``--samples`` rays per vertex (64 by default, so the check runs in
 seconds), and the sha256 of its float32 coefficient bytes is compared with
 ``tests/data/transfer_digests.json`` (``tests/transfer/test_identity.py`` runs the same
-comparison). The stored digests were made by prt 0.1 before the package restructure, so a
-match proves the restructured engine computes what 0.1 computed. ``--write`` replaces them:
-only do that for an intended change of results, and say so in the commit.
+comparison). The keys ``scene/mode`` are the transfer of the vertex points
+(``vertex_transfer = "point"``): those digests were made by prt 0.1 before the package
+restructure, so a match proves the restructured engine computes what 0.1 computed. The
+keys ``scene/mode/face_limit`` (traced modes) are the face-limit definition, the default
+since it was introduced (README, "Vertex transfer"); they were first written then.
+``--write`` replaces them: only do that for an intended change of results, and say so in
+the commit.
 
 Usage::
 
@@ -37,9 +41,13 @@ def digests(samples=64, scenes=SCENES):
         sc = scenemod.load(ROOT / "scenes" / f"{name}.toml")
         mesh = sc.build()
         for mode in MODES:
-            res = compute(mesh, sc.transfer.override(mode=mode, samples=samples))
-            out[f"{name}/{mode}"] = {"sha256": hashlib.sha256(res.coeffs.tobytes()).hexdigest(),
-                                     "shape": list(res.coeffs.shape), "bounces": res.bounces}
+            # unshadowed has no visibility at all (its own faces' neither): one definition
+            for vt in ("point",) if mode == "unshadowed" else ("point", "face_limit"):
+                res = compute(mesh, sc.transfer.override(mode=mode, samples=samples,
+                                                         vertex_transfer=vt))
+                key = f"{name}/{mode}" + ("" if vt == "point" else f"/{vt}")
+                out[key] = {"sha256": hashlib.sha256(res.coeffs.tobytes()).hexdigest(),
+                            "shape": list(res.coeffs.shape), "bounces": res.bounces}
     return out
 
 

@@ -74,10 +74,13 @@ def test_unshadowed_monte_carlo_converges_at_least_like_one_over_sqrt_n(rng):
 
 
 def test_lone_convex_sphere_shadowed_equals_unshadowed():
+    # the vertex *points* of a convex object see the whole sky (the face limit does not:
+    # its own faces hide a sliver near the horizon, tests/transfer/test_face_limit.py)
     s = trimesh.creation.icosphere(3)
     m = scene_mesh([(s.vertices, s.faces, [0.8] * 3, False)])
     S, order = 128, 4
-    res = transfer.compute(m, TransferSettings(order=order, mode="shadowed", samples=S, seed=2))
+    res = transfer.compute(m, TransferSettings(order=order, mode="shadowed", samples=S, seed=2,
+                                               vertex_transfer="point"))
     exact = sampler.unshadowed(m.normals, order)
     sigma = np.sqrt(np.maximum(math.pi ** 2 * _cosine_second_moment(m.normals, order)
                                - exact ** 2, 0.0) / S)
@@ -89,7 +92,7 @@ def test_lone_convex_sphere_shadowed_equals_unshadowed():
     assert res.rays == len(m.positions) * S
     # with nothing hit, interreflection adds nothing either
     ir = transfer.compute(m, TransferSettings(order=order, mode="interreflected", samples=S, bounces=3,
-                                              seed=2))
+                                              seed=2, vertex_transfer="point"))
     np.testing.assert_allclose(ir.coeffs, np.repeat(res.coeffs[:, :, None], 3, axis=2), atol=0)
 
 

@@ -58,18 +58,25 @@ def test_gaunt_coefficients_obey_the_selection_rules():
     assert diag.sum() == 16
 
 
-def test_matrices_are_symmetric_and_bounded_by_the_identity():
+@pytest.mark.parametrize("vt", ["face_limit", "point"])
+def test_matrices_are_symmetric_and_bounded_by_the_identity(vt):
     mesh = glossy_mesh()
-    res = transfer.compute(mesh, TransferSettings(order=3, mode="shadowed", samples=256))
+    res = transfer.compute(mesh, TransferSettings(order=3, mode="shadowed", samples=256,
+                                                  vertex_transfer=vt))
     M = res.coeffs.matrix.astype(np.float64)
     assert res.kind == "glossy" and M.shape == (mesh.glossy.sum(), 9, 9)
     np.testing.assert_array_equal(M, np.swapaxes(M, 1, 2))
     eig = np.linalg.eigvalsh(M)
-    # M = integral of V y y^T with 0 <= V <= 1: between 0 and I, up to the sampling error
+    # M = integral of V y y^T with 0 <= V <= 1 (the face limit's V = free * W too):
+    # between 0 and I, up to the sampling error
     assert eig.min() > -0.05 and eig.max() < 1.05
-    # the top of the sphere sees the whole sky: M = I exactly (the control variate)
+    # the top of the sphere sees the whole sky: M = I exactly (the control variate) for
+    # the vertex point; the face limit loses the slivers its own faces hide (M < I)
     top = int(np.argmax(mesh.positions[mesh.glossy, 1]))
-    np.testing.assert_allclose(M[top], np.eye(9), atol=1e-6)
+    if vt == "point":
+        np.testing.assert_allclose(M[top], np.eye(9), atol=1e-6)
+    else:
+        assert 0.9 < M[top, 0, 0] < 1.0 - 1e-3
     # unshadowed is the identity
     un = transfer.compute(mesh, TransferSettings(order=3, mode="unshadowed"))
     np.testing.assert_array_equal(un.coeffs.matrix, np.broadcast_to(np.eye(9), M.shape))

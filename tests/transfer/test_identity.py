@@ -1,6 +1,7 @@
-"""The shipped scenes' transfer is bit for bit what prt 0.1 computed (before the package
-restructure), in every mode: sha256 digests of the coefficients at 64 rays per vertex,
-stored in tests/data/transfer_digests.json (tools/transfer_digests.py)."""
+"""The shipped scenes' transfer of the vertex points is bit for bit what prt 0.1 computed
+(before the package restructure), in every mode, and the face-limit transfer (the
+default) what it was when it was introduced: sha256 digests of the coefficients at 64
+rays per vertex, stored in tests/data/transfer_digests.json (tools/transfer_digests.py)."""
 
 import importlib.util
 import json
@@ -27,7 +28,8 @@ def computed():
 
 
 @pytest.mark.parametrize("scene", ["armadillo", "bunny", "cornell", "teapot"])
-@pytest.mark.parametrize("mode", ["unshadowed", "shadowed", "interreflected"])
+@pytest.mark.parametrize("mode", ["unshadowed", "shadowed", "interreflected",
+                                  "shadowed/face_limit", "interreflected/face_limit"])
 def test_transfer_is_unchanged(computed, scene, mode):
     stored, now = computed
     key = f"{scene}/{mode}"
