@@ -90,6 +90,19 @@ def test_overrides_and_byte_identical_reruns(scene_file, tmp_path):
     assert d.coeffs.shape[1:] == (4, 3)
 
 
+def test_vertex_transfer_flag(scene_file, tmp_path):
+    sc = scenemod.load(scene_file)
+    for vt in ("point", "face_limit"):
+        out = tmp_path / f"{vt}.npz"
+        assert main(["precompute", str(scene_file), "-o", str(out), "--samples", "16",
+                     "--vertex-transfer", vt, "-q"]) == 0
+        d = transferfile.load(out)
+        assert d.vertex_transfer == vt
+        want = transfer.compute(sc.build(), sc.transfer.override(samples=16,
+                                                                  vertex_transfer=vt))
+        assert np.asarray(d.coeffs).tobytes() == np.asarray(want.coeffs).tobytes()
+
+
 def test_resume_after_interruption_gives_the_same_bytes(scene_file, tmp_path, capsys):
     fresh = tmp_path / "fresh.npz"
     assert main(["precompute", str(scene_file), "-o", str(fresh), "-q"]) == 0

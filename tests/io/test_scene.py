@@ -178,6 +178,8 @@ def test_hash_covers_scene_and_mesh_bytes(folder):
      r"\[transfer\] refine must be a table \{ max_vertices = N, tolerance = t \}"),
     (("seed = 7", "seed = 7\nrefine = { max_vertices = 10, tolerance = -1 }"),
      r"\[transfer\] refine tolerance must be a positive number, got -1"),
+    (("seed = 7", "seed = 7\nvertex_transfer = \"corner\""),
+     r"s\.toml:18: \[transfer\] vertex_transfer must be one of face_limit, point"),
 ])
 def test_bad_scenes_name_file_key_and_line(folder, edit, match):
     text = BASE.format(extra="").replace(*edit, 1)
@@ -195,6 +197,14 @@ def test_the_refine_table(folder):
     text = BASE.format(extra="").replace("seed = 7", "seed = 7\nrefine = { max_vertices = 90 }")
     assert scene.load(write(folder, text)).transfer.refine == Refinement(90, DEFAULT_REFINE_TOLERANCE)
     assert scene.load(write(folder, BASE.format(extra=""))).transfer.refine is None
+
+
+def test_the_vertex_transfer_key(folder):
+    for vt in ("point", "face_limit"):
+        text = BASE.format(extra="").replace("seed = 7", f'seed = 7\nvertex_transfer = "{vt}"')
+        assert scene.load(write(folder, text)).transfer.vertex_transfer == vt
+    assert scene.load(write(folder, BASE.format(extra=""))).transfer.vertex_transfer == \
+        "face_limit"  # the default
 
 
 def test_non_invertible_matrix(folder):
