@@ -130,9 +130,10 @@ def _align(x):
         return np.require(x, requirements=("A", "C"))
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         changed = {}
-        for f in dataclasses.fields(x):
+        for f in dataclasses.fields(x):  # arrays, and dataclasses of arrays (Fans)
             a = getattr(x, f.name)
-            if isinstance(a, np.ndarray) and _align(a) is not a:
-                changed[f.name] = _align(a)
+            b = _align(a)
+            if b is not a:
+                changed[f.name] = b
         return dataclasses.replace(x, **changed) if changed else x
     return x
