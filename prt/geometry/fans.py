@@ -50,6 +50,11 @@ class Fans:
         weights sum to 1)
     face : (E,) int64, the face of each entry (index into the faces given)
     slot : (E,) int64, the vertex's corner (0, 1, 2) in that face
+    normals : (V, 3) float64, the vertex normals
+    cutoff : (V,) float64, a ray d with d . n > cutoff is above every face plane of its
+        vertex (W = 1 without the loop over the fan): sin of the largest angle between
+        n and a face normal, plus a margin; above 1 when some face is more than a right
+        angle from n (every ray then loops)
     """
 
     ptr: np.ndarray
@@ -57,11 +62,13 @@ class Fans:
     weight: np.ndarray
     face: np.ndarray
     slot: np.ndarray
+    normals: np.ndarray
+    cutoff: np.ndarray
 
     @classmethod
-    def of(cls, positions: np.ndarray, faces: np.ndarray) -> Fans:
+    def of(cls, positions: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> Fans:
         """The fans of a mesh: positions (V, 3) float64, faces (F, 3) int (all of
-        them, twin faces included)."""
+        them, twin faces included), unit vertex normals (V, 3)."""
         P = np.asarray(positions, dtype=np.float64)
         F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         V = P.shape[0]
@@ -87,21 +94,31 @@ class Fans:
         total = np.bincount(vert, weights=alpha, minlength=V)
         ptr = np.concatenate([[0], np.cumsum(np.bincount(vert, minlength=V))]).astype(np.int64)
         weight = alpha / np.where(total > 0, total, 1.0)[vert]
-        return cls(ptr, np.ascontiguousarray(unit[face]), weight, face, slot)
+        N = np.ascontiguousarray(normals, dtype=np.float64)
+        cos = np.sum(N[vert] * unit[face], axis=1)  # cos of each face normal's angle to n
+        least = np.ones(V)
+        np.minimum.at(least, vert, cos)
+        # d . n > sin(gamma) puts d within 90 - gamma degrees of n: above a plane whose
+        # normal is gamma from n. The margin covers rounding of d (float32) and n.
+        cutoff = np.where(least > 0.0, np.sqrt(np.maximum(1.0 - least * least, 0.0)) + 1e-6,
+                          2.0)
+        return cls(ptr, np.ascontiguousarray(unit[face]), weight, face, slot, N, cutoff)
 
     def weights(self, directions: np.ndarray, lo: int, hi: int) -> NDArray[np.float64]:
         """W(w) (module docstring) of the rays of vertices lo..hi-1: ``directions``
         ((hi-lo) S, 3), vertex-major (any order within a vertex); (hi-lo) S float64."""
         out = np.empty(directions.shape[0])
         _weights_kernel(np.ascontiguousarray(directions), lo, hi, self.ptr, self.normal,
-                        self.weight, out)
+                        self.weight, self.normals, self.cutoff, out)
         return out
 
 
 @jit
-def _weights_kernel(D, lo, hi, ptr, normal, weight, out):
+def _weights_kernel(D, lo, hi, ptr, normal, weight, N, cutoff, out):
     """out[b S + k] = sum over vertex (lo + b)'s fan of weight [D . normal > 0]; 1 for a
-    vertex without faces (nothing to be shadowed by)."""
+    vertex without faces (nothing to be shadowed by) and, without the loop, for a ray
+    within the cone that is above every face plane (``cutoff``: most rays, since they
+    are cosine-distributed about the normal)."""
     B = hi - lo
     S = D.shape[0] // B if B else 0
     for b in range(B):
@@ -112,6 +129,9 @@ def _weights_kernel(D, lo, hi, ptr, normal, weight, out):
                 out[r] = 1.0
                 continue
             x, y, z = np.float64(D[r, 0]), np.float64(D[r, 1]), np.float64(D[r, 2])
+            if x * N[v, 0] + y * N[v, 1] + z * N[v, 2] > cutoff[v]:
+                out[r] = 1.0
+                continue
             s = 0.0
             for e in range(ptr[v], ptr[v + 1]):
                 if x * normal[e, 0] + y * normal[e, 1] + z * normal[e, 2] > 0.0:

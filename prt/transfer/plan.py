@@ -167,7 +167,8 @@ class Geometry:
                    eps=eps, faces=arrays.faces, traced_faces=traced,
                    fnormal=face_areas(P, traced)[1], face_twin=arrays.twins.face_twin,
                    glossy=arrays.glossy,
-                   fans=Fans.of(P, arrays.faces) if vertex_transfer == "face_limit" else None)
+                   fans=(Fans.of(P, arrays.faces, arrays.normals)
+                         if vertex_transfer == "face_limit" else None))
 
 
 def chunk_vertices(n_vertices: int, samples: int, chunk_rays: int | None = None) -> int:

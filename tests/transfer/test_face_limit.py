@@ -5,6 +5,7 @@ DC term of a vertex on a dihedral ridge in closed form (shadowed, and interrefle
 through the share that sees the vertex itself), prt against the reference tracer's own
 average over a small circle about each vertex, determinism, resume and refinement."""
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -61,7 +62,8 @@ def test_fan_weights_in_closed_form():
     h = math.tan(math.radians(40.0))
     P = np.array([[0, 0, h], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], float)
     F = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]])
-    fans = Fans.of(P, F)
+    up = np.tile([0.0, 0.0, 1.0], (len(P), 1))
+    fans = Fans.of(P, F, up)
     apex = slice(fans.ptr[0], fans.ptr[1])
     assert np.allclose(fans.weight[apex], 0.25)
     # face (0, 1, 2) has normal (h, h, 1) (unnormalised), the others (+-h, +-h, 1):
@@ -71,9 +73,18 @@ def test_fan_weights_in_closed_form():
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     np.testing.assert_allclose(fans.weights(d, 0, 1), [1.0, 0.5, 0.25, 0.75, 0.0],
                                atol=1e-15)
+    # the shortcut (rays near the normal skip the loop) changes no weight
+    many = np.random.default_rng(2).normal(size=(4096, 3)).astype(np.float32)
+    many[:, 2] = np.abs(many[:, 2])
+    many /= np.linalg.norm(many, axis=1, keepdims=True)
+    assert 0.0 < fans.cutoff[0] < 1.0
+    slow = dataclasses.replace(fans, cutoff=np.full_like(fans.cutoff, 2.0))
+    fast_w = fans.weights(many, 0, 1)
+    assert np.array_equal(fast_w, slow.weights(many, 0, 1))
+    assert 0.1 < np.mean(fast_w == 1.0) < 0.9  # both paths are taken
     # a flat fan of unequal corner angles: every upward direction has weight 1 exactly
     flat = np.array([[0, 0, 0], [1, 0, 0], [0.2, 1, 0], [-1, 0.1, 0], [0.1, -1, 0]], float)
-    ff = Fans.of(flat, F)
+    ff = Fans.of(flat, F, up)
     up = np.random.default_rng(0).normal(size=(64, 3))
     up[:, 2] = np.abs(up[:, 2]) + 1e-3
     assert np.all(ff.weights(up, 0, 1) == 1.0)
@@ -83,7 +94,7 @@ def test_fan_weights_in_closed_form():
 
 def test_a_vertex_made_on_an_edge_weighs_the_two_faces_equally_and_old_ones_keep_theirs():
     mesh, mid = _ridge()
-    before = Fans.of(mesh.positions, mesh.faces)
+    before = Fans.of(mesh.positions, mesh.faces, mesh.normals)
     edges, _, geo = surgery.mesh_edges(mesh.positions, mesh.faces)
     # split the ridge edges on both sides of the middle vertex and one slope edge
     pick = np.zeros(int(geo.max()) + 1, bool)
@@ -91,7 +102,7 @@ def test_a_vertex_made_on_an_edge_weighs_the_two_faces_equally_and_old_ones_keep
     touches = np.any(edges == mid, axis=1)
     pick[geo[on_ridge & touches]] = True
     refined, _ = surgery.split_edges(mesh, pick[geo])
-    after = Fans.of(refined.positions, refined.faces)
+    after = Fans.of(refined.positions, refined.faces, refined.normals)
     V = mesh.positions.shape[0]
     n1 = np.array([0.0, math.sin(BETA), math.cos(BETA)])
     for v in range(V, refined.positions.shape[0]):
@@ -112,7 +123,7 @@ def test_a_crease_split_vertex_sees_only_its_own_side():
     fv, ff = meshmod.ground_plane([0.0, 0.0, 0.0], [2.0, 2.0], 2)
     wall = np.c_[fv[:, 0], fv[:, 2] + 1.0, np.full(len(fv), -1.0)]  # y in 0..2 at z = -1
     mesh = scene_mesh([(fv, ff, (0.5,) * 3, False), (wall, ff[:, ::-1], (0.5,) * 3, False)])
-    fans = Fans.of(mesh.positions, mesh.faces)
+    fans = Fans.of(mesh.positions, mesh.faces, mesh.normals)
     # floor vertices see only floor faces (normal +y), wall vertices only wall faces
     for v in range(mesh.positions.shape[0]):
         e = slice(fans.ptr[v], fans.ptr[v + 1])
