@@ -11,6 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import trimesh
 from support import interrupt_after, poly_sky, project, scene_mesh, sphere_on_ground
 from support.reference_tracer import ReferenceTracer
 
@@ -280,3 +281,21 @@ def test_the_transfer_file_records_the_definition(tmp_path):
         names.append(set(np.load(path).files))
     # a point file has no new member: its bytes are those of files written before
     assert names[0] - names[1] == {"vertex_transfer"}
+
+
+def test_white_furnace_of_a_convex_object():
+    # constant radiance 1, albedo 1, a lone coarse icosphere: interreflected face-limit
+    # transfer gives radiance 1 (the sliver a vertex's own faces hide sees the surface
+    # itself, of radiance 1: T = T_0 / (1 - s) with the same sampled share s in both);
+    # shadowed is darker by that share, the point sees the whole sky
+    s = trimesh.creation.icosphere(1)
+    m = scene_mesh([(s.vertices, s.faces, (1.0, 1.0, 1.0), False)])
+    L = np.zeros((9, 3))
+    L[0] = math.sqrt(4 * math.pi)
+    inter = shade(compute(m, _st("interreflected", samples=256, tolerance=1e-7),
+                          threads=1).coeffs, L, m.albedo)
+    np.testing.assert_allclose(inter, 1.0, atol=1e-5)
+    shadowed = shade(compute(m, _st(samples=256), threads=1).coeffs, L, m.albedo)
+    assert np.all(shadowed < 0.995) and np.all(shadowed > 0.9)
+    point = shade(compute(m, _st(vt="point", samples=256), threads=1).coeffs, L, m.albedo)
+    np.testing.assert_allclose(point, 1.0, atol=1e-6)
