@@ -20,7 +20,7 @@ noise terms are independent and zero-mean), ||R1 - R2|| / sqrt(2) being the nois
 render (the *noise floor* printed with the table).
 
     .venv/bin/python tools/refine_error.py [--size 96] [--spp 2048] [--samples 1024]
-        [--images docs/images/refine.png] [--json out/refine_error.json]
+        [--images "docs/images/refine_{scene}.png"] [--json out/refine_error.json]
         [--vertex-transfer point,face_limit] [--unrefined-only]
 
 ``--vertex-transfer`` takes one or more vertex definitions
@@ -29,7 +29,10 @@ renders; ``--unrefined-only`` measures the meshes as built only (the comparison 
 definitions, README "Vertex transfer").
 
 The affordable defaults (96 px, 4096 reference samples per pixel, 1024 transfer rays
-per vertex) take about fifteen minutes on two shared cores.
+per vertex) take about fifteen minutes on two shared cores. The README's table is
+``--samples 4096 --spp 16384 --scenes S`` for each scene (about six minutes each; at
+1024 rays the transfer's own noise, ~0.2% of an image, is a floor no tessellation
+removes).
 """
 
 import argparse
