@@ -176,10 +176,15 @@ def _measure(mesh, st, V0, cam, light, ref, ref2, ok, args, name, pictures, suff
     if not args.unrefined_only:
         u = rows[f"unrefined 1x{suffix}"]["rel_rmse"]
         for f in (2, 4):
-            a = rows[f"adaptive {f}x{suffix}"]["rel_rmse"]
+            row = rows[f"adaptive {f}x{suffix}"]
+            a = row["rel_rmse"]
             un = rows[f"uniform {f}x{suffix}"]["rel_rmse"]
+            # an error below the reference's resolution: a bound at one standard error
+            at_least = "" if a > row["std_error"] else "at least "
+            a = max(a, row["std_error"]) if at_least else a
             print(f"{name} ({st.vertex_transfer}): {f}x vertices: unrefined / adaptive error "
-                  f"{u / a:.2f}, uniform / adaptive {un / a:.2f}", flush=True)
+                  f"{at_least}{u / a:.2f}, uniform / adaptive {at_least}{un / a:.2f}",
+                  flush=True)
     return rows
 
 
