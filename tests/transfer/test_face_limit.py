@@ -190,6 +190,15 @@ def test_the_dc_term_on_a_dihedral_ridge_follows_in_closed_form():
         g = compute(shiny, _st(vt=vt, samples=4096), threads=1).coeffs
         m00 = g.matrix[g.rows[mid], 0, 0]
         assert m00 == pytest.approx(want_m, rel=1e-3 if vt == "face_limit" else 1e-6), vt
+    # glossy interreflected: the wedges (solid angle 2 beta in all) see the vertex itself,
+    # whose converged diffuse T_00 is the interreflected closed form above: M_00,00 gains
+    # y_00 (rho / pi) T_00 2 beta
+    g = compute(shiny, _st("interreflected", samples=4096), threads=1).coeffs
+    t00 = want / (1 - rho * s)
+    np.testing.assert_allclose(g.vector[mid, 0], t00, rtol=1e-2)
+    gain = 1 / (2 * math.sqrt(math.pi)) * (rho / math.pi) * t00 * 2 * BETA
+    np.testing.assert_allclose(g.matrix[g.rows[mid], 0, 0], 1 - BETA / (2 * math.pi) + gain,
+                               rtol=2e-3)
 
 
 @pytest.fixture(scope="module")
