@@ -33,6 +33,10 @@ from numpy.typing import NDArray
 
 from prt._jit import jit
 
+#: Version of the face-limit weighting: a Dask worker whose prt weighs rays otherwise (or
+#: not at all) must not compute chunks for this client (:func:`prt.transfer.tasks.identity`).
+FANS_VERSION = 1
+
 #: A face whose winding normal is shorter than this fraction of its longest edge squared
 #: has no plane to speak of (a sliver): it is left out of the fan.
 _DEGENERATE = 1e-12

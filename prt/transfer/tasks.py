@@ -29,14 +29,15 @@ TOPIC = "prt-chunk-start"
 
 def identity() -> dict[str, Any]:
     """What decides the bits of a chunk on this process: prt's version, its conventions
-    (base sets, ray-origin placement, transfer file format) and the versions of the
+    (base sets, ray-origin placement, transfer file format, face-limit weights) and the versions of the
     libraries whose arithmetic a chunk uses. Workers must match the client exactly."""
+    from prt.geometry.fans import FANS_VERSION
     from prt.io.transferfile import FORMAT_VERSION
     from prt.transfer.plan import ORIGINS_VERSION
 
     return {"prt": prt.__version__,
             "conventions": f"sets {N_BASE_SETS}, origins {ORIGINS_VERSION}, "
-                           f"format {FORMAT_VERSION}",
+                           f"format {FORMAT_VERSION}, fans {FANS_VERSION}",
             **_library_versions()}
 
 
@@ -54,7 +55,7 @@ def _library_versions():
 
 
 def describe(ident: dict[str, Any]) -> str:
-    """``prt 0.1.0 (sets 16, origins 2, format 3; numpy ..., numba ..., embreex ...)``."""
+    """``prt 0.1.0 (sets 16, origins 2, format 3, fans 1; numpy ..., numba ..., embreex ...)``."""
     libs = ", ".join(f"{k} {ident.get(k)}" for k in ("numpy", "numba", "embreex"))
     return f"prt {ident.get('prt')} ({ident.get('conventions')}; {libs})"
 
