@@ -35,7 +35,7 @@ def _st(mode="shadowed", vt="face_limit", **kw):
     return TransferSettings(**{**base, **kw})
 
 
-def _ridge(n=8, beta=BETA):
+def _ridge(n=8, beta=BETA, double_sided=False):
     """A convex roof: two strips of n x 1 quads meeting at a ridge along x at z = 0,
     sloping down at ``beta`` on either side; every vertex's normal is +z (smooth
     shading of the ridge as one surface). Returns the mesh and the ridge's middle
@@ -52,8 +52,10 @@ def _ridge(n=8, beta=BETA):
             c, d = a + n + 1, b + n + 1
             F += [[a, b, d], [a, d, c]]
     F = np.array(F)
-    mesh = scene_mesh([(P, F, (0.8, 0.8, 0.8), False)])
-    mesh.normals[:] = [0.0, 0.0, 1.0]
+    mesh = scene_mesh([(P, F, (0.8, 0.8, 0.8), double_sided)])
+    V = P.shape[0]
+    mesh.normals[:V] = [0.0, 0.0, 1.0]
+    mesh.normals[V:] = [0.0, 0.0, -1.0]  # the twin layer, if any
     return mesh, (n + 1) + n // 2
 
 
@@ -308,3 +310,19 @@ def test_white_furnace_of_a_convex_object():
     assert np.all(shadowed < 0.995) and np.all(shadowed > 0.9)
     point = shade(compute(m, _st(vt="point", samples=256), threads=1).coeffs, L, m.albedo)
     np.testing.assert_allclose(point, 1.0, atol=1e-6)
+
+
+def test_a_twin_layer_sees_its_own_faces_with_negated_normals():
+    # a double-sided ridge: each twin vertex's fan is its original's, normals negated,
+    # same weights (the twin faces' reversed winding), never the other layer's faces
+    mesh, mid = _ridge(double_sided=True)
+    V = mesh.positions.shape[0] // 2
+    fans = Fans.of(mesh.positions, mesh.faces, mesh.normals)
+    n_traced = mesh.twins.n_traced
+    for v in (mid, 0, V - 1):
+        twin = int(np.flatnonzero(np.all(mesh.positions[V:] == mesh.positions[v], axis=1))[0]) + V
+        a, b = slice(fans.ptr[v], fans.ptr[v + 1]), slice(fans.ptr[twin], fans.ptr[twin + 1])
+        assert np.all(fans.face[a] < n_traced) and np.all(fans.face[b] >= n_traced)
+        np.testing.assert_allclose(np.sort(fans.weight[a]), np.sort(fans.weight[b]))
+        key = lambda n: np.round(n, 12).tolist()  # noqa: E731
+        assert sorted(map(key, fans.normal[a])) == sorted(map(key, -fans.normal[b]))
