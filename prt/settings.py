@@ -303,8 +303,9 @@ def check_cluster(spec: Any, param: str = "cluster") -> str:
 #: What a vertex's transfer is (:class:`TransferSettings` ``vertex_transfer``).
 VERTEX_TRANSFERS = ("face_limit", "point")
 
-#: The default vertex definition (chosen by measurement: README, "Vertex transfer").
-DEFAULT_VERTEX_TRANSFER = "face_limit"
+#: The default vertex definition: the vertex point, which keeps the closed forms exact (a
+#: convex object sees the whole sky) and prt 0.1's results (README, "Vertex transfer").
+DEFAULT_VERTEX_TRANSFER = "point"
 
 
 def check_vertex_transfer(value: Any, param: str = "vertex_transfer") -> str:

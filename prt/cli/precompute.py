@@ -76,9 +76,9 @@ def register(subparsers: Subparsers) -> argparse.ArgumentParser:
                    help="bounce until a bounce adds less than this fraction")
     p.add_argument("--seed", type=int, help="sampling seed; scene default")
     p.add_argument("--vertex-transfer", choices=VERTEX_TRANSFERS,
-                   help="what a vertex's transfer is: face_limit (the surface just inside "
-                        "its faces, as a per-pixel renderer sees it) or point (the vertex "
-                        "point itself); scene default")
+                   help="what a vertex's transfer is: point (the vertex point itself, the "
+                        "default) or face_limit (the surface just inside its faces, as a "
+                        "per-pixel renderer sees it); scene default")
     p.add_argument("--refine", metavar="N[,t]",
                    help="refine the mesh where the transfer changes most, to at most N "
                         "vertices, until no edge changes by more than t (default "

@@ -1,6 +1,6 @@
 """The shipped scenes' transfer of the vertex points is bit for bit what prt 0.1 computed
-(before the package restructure), in every mode, and the face-limit transfer (the
-default) what it was when it was introduced: sha256 digests of the coefficients at 64
+(before the package restructure), in every mode (the default), and the face-limit
+transfer what it was when it was introduced: sha256 digests of the coefficients at 64
 rays per vertex, stored in tests/data/transfer_digests.json (tools/transfer_digests.py)."""
 
 import importlib.util
