@@ -9,7 +9,8 @@ comparison). The keys ``scene/mode`` are the transfer of the vertex points
 (``vertex_transfer = "point"``): those digests were made by prt 0.1 before the package
 restructure, so a match proves the restructured engine computes what 0.1 computed. The
 keys ``scene/mode/face_limit`` (traced modes) are the face-limit definition (the opt-in
-``vertex_transfer = "face_limit"``), pinned since it was introduced (README, "Vertex transfer"); they were first written then.
+``vertex_transfer = "face_limit"``, README, "Vertex transfer"), pinned when it was
+introduced.
 ``--write`` replaces them: only do that for an intended change of results, and say so in
 the commit.
 

@@ -204,7 +204,7 @@ def test_the_vertex_transfer_key(folder):
         text = BASE.format(extra="").replace("seed = 7", f'seed = 7\nvertex_transfer = "{vt}"')
         assert scene.load(write(folder, text)).transfer.vertex_transfer == vt
     assert scene.load(write(folder, BASE.format(extra=""))).transfer.vertex_transfer == \
-        "face_limit"  # the default
+        "point"  # the default
 
 
 def test_non_invertible_matrix(folder):
