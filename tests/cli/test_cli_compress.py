@@ -128,6 +128,24 @@ def test_the_scene_key_compresses_the_precompute(scene, capsys):
         assert not (scene / "z.npz").exists()
 
 
+def test_refinement_then_compression(scene, capsys):
+    """A scene with both ``refine`` and ``compress``: the precompute refines first and
+    compresses the refined transfer (the file holds the refined mesh, compressed)."""
+    refine = "refine = { max_vertices = 400, tolerance = 0.001 }"
+    plain, both = scene / "refined.toml", scene / "refined_c.toml"
+    plain.write_text(SCENE.format(extra=refine))
+    both.write_text(SCENE.format(extra=refine + "\ncompress = { clusters = 5, components = 9 }"))
+    assert main(["precompute", str(plain), "-o", str(scene / "r.npz"), "-q"]) == 0
+    assert main(["precompute", str(both), "-o", str(scene / "rc.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "refined 162 -> " in out and "compressed K = 5, N = 9" in out
+    r, rc = transferfile.load(scene / "r.npz"), transferfile.load(scene / "rc.npz")
+    assert 162 < r.positions.shape[0] <= 400 and rc.kind == "cpca_scalar"
+    np.testing.assert_array_equal(rc.positions, r.positions)
+    np.testing.assert_array_equal(rc.faces, r.faces)
+    np.testing.assert_allclose(rc.coeffs.reconstruct(), r.coeffs, atol=1e-5)
+
+
 def test_error_instead_of_components(scene, capsys):
     """``--error E`` (and the scene's ``error = E``): variable rate, every cluster within
     E, the summary names the ranks; bad or missing targets are one line."""
