@@ -2,11 +2,14 @@
 against local threads, and the cost model of a large cluster from measured figures.
 
 1. Rays/s of the bunny scene (scenes/bunny.toml, shadowed and interreflected, 1024 rays
-   per vertex, the scene's tolerance) with local threads (1 and 2), ``local:1`` and
-   ``local:2``, the four timed in turn in every round (wall time of ``compute``, warm
-   clusters: their start-up and first-run cost are reported apart); ratios are the
-   median over rounds of the per-round ratio, with their range (the noise of a shared
-   machine). Every run's bytes are checked equal.
+   per vertex, the scene's tolerance) with local threads (1 and 2), ``local:1``,
+   ``local:2`` and one worker process with 2 threads, timed in turn in every round. Warm:
+   the wall time of ``compute`` (plan, mesh scatter, chunks, results, bounces) on
+   clusters already started and used once (start-up and first run are reported apart),
+   with the CPU seconds of every process. Cold: ``prt precompute`` run from a fresh
+   process to the written file, ``--threads N`` against ``--cluster local:N``. Ratios are
+   the median over rounds of the per-round ratio (local time / distributed time), with
+   their range. Every warm run's bytes are checked equal.
 2. The cost model: seconds per task of the client and scheduler (no-op tasks, windowed
    as a run is), bytes per task (task message and chunk result), the serial parts
    (plan, mesh scatter, checkpoint write per chunk, bounce phase, final write), and the
@@ -58,6 +61,68 @@ def _nbytes(obj):
     return len(pickle.dumps(obj, protocol=5))
 
 
+def _cpu(ex):
+    """CPU seconds so far of this process (client, in-process scheduler, nannies) and,
+    for a cluster, of its worker processes."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    own = r.ru_utime + r.ru_stime
+    if not hasattr(ex, "client"):
+        return own, 0.0
+    return own, sum(t[0] + t[1] for t in ex.client.run(os.times).values())
+
+
+def _one_by_two():
+    """A cluster of ONE worker process with 2 threads (the shape docs/DISTRIBUTED.md
+    recommends for a real machine: one process, a thread per core), prt's local
+    configuration, results straight from the worker."""
+    import logging
+
+    import dask
+    import distributed
+
+    from prt.transfer.distributed import LOCAL_CONFIG, DaskExecutor
+
+    with dask.config.set(LOCAL_CONFIG):
+        cluster = distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+            dashboard_address=None, silence_logs=logging.ERROR)
+    with dask.config.set({"distributed.client.direct-to-workers": True}):
+        ex = DaskExecutor(cluster.scheduler_address)
+    ex.owned = cluster
+    return ex
+
+
+def _cold(rep, name, samples, mode, rounds):
+    """What a user waits for: ``prt precompute`` from a fresh process to the written
+    file (imports, scene, plan, cluster start, workers' imports and numba cache load,
+    Embree scenes, the chunks, checkpoint writes, the final write)."""
+    import subprocess
+    import sys
+
+    times = {"--threads 2": [], "--cluster local:2": [], "--threads 1": [],
+             "--cluster local:1": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(rounds):
+            for opt in times:
+                cmd = [sys.executable, "-m", "prt", "precompute", "-q",
+                       str(ROOT / "scenes" / "bunny.toml"), "-o", f"{tmp}/t.npz",
+                       "--mode", mode, "--samples", str(samples), *opt.split()]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                times[opt].append(time.perf_counter() - t0)
+                os.unlink(f"{tmp}/t.npz")
+    for dist, base in (("--cluster local:2", "--threads 2"), ("--cluster local:1", "--threads 1")):
+        pr = [b / d for b, d in zip(times[base], times[dist], strict=True)]
+        rep.add("distributed", f"cold {mode} prt precompute {dist} vs {base} ({name})",
+                statistics.median(times[dist]), "s", statistics.median(times[base]),
+                f"{base}, same rounds", higher_is_better=False,
+                pair_ratio=statistics.median(pr), pair_ratios=pr,
+                runs_s=[round(t, 3) for t in times[dist]],
+                base_runs_s=[round(t, 3) for t in times[base]])
+
+
 def run(rep, quick, repeat):
     import logging
 
@@ -72,14 +137,14 @@ def run(rep, quick, repeat):
     mesh = sc.build()
     V = mesh.positions.shape[0]
     samples = 128 if quick else 1024
-    rounds = max(3, repeat // 2)
-    print(f"  starting local:1 and local:2 ({os.cpu_count()} cores)", flush=True)
-    starts = {}
+    rounds = max(3, repeat)
+    print(f"  starting local:1, local:2 and 1x2 ({os.cpu_count()} cores)", flush=True)
     execs = {"threads=1": ThreadExecutor(1), "threads=2": ThreadExecutor(2)}
     for spec in ("local:1", "local:2"):
-        starts[spec], execs[spec] = _wall(lambda s=spec: DaskExecutor(s))
+        t, execs[spec] = _wall(lambda s=spec: DaskExecutor(s))
         rep.add("distributed", f"{spec} start-up (LocalCluster, connect, version check)",
-                starts[spec], "s", higher_is_better=False)
+                t, "s", higher_is_better=False)
+    execs["1x2"] = _one_by_two()
     name = f"bunny scene, V={V}, {samples} rays/vertex"
     model = {}
     try:
@@ -95,27 +160,36 @@ def run(rep, quick, repeat):
                     rep.add("distributed", f"{mode} {key} first run ({name})", first, "s",
                             higher_is_better=False)
             times = {k: [] for k in execs}
+            cpu = {k: [] for k in execs}
             for _ in range(rounds):
                 for key, ex in execs.items():
+                    c0 = _cpu(ex)
                     t, res = _wall(lambda e=ex, s=st: compute(mesh, s, executor=e))
+                    c1 = _cpu(ex)
                     assert res.coeffs.tobytes() == ref, f"{key} differs"
                     times[key].append(t)
+                    cpu[key].append((c1[0] - c0[0], c1[1] - c0[1]))
             for dist, base in (("local:2", "threads=2"), ("local:1", "threads=1"),
-                               ("local:2", "local:1")):
+                               ("1x2", "threads=2"), ("local:2", "local:1")):
                 pr = [b / d for b, d in zip(times[base], times[dist], strict=True)]
-                rep.add("distributed", f"{mode} {dist} vs {base} ({name})",
+                cr = [sum(b) / sum(d) for b, d in zip(cpu[base], cpu[dist], strict=True)]
+                rep.add("distributed", f"{mode} {dist} vs {base}, warm ({name})",
                         rays / statistics.median(times[dist]), "rays/s",
                         rays / statistics.median(times[base]), f"{base}, same rounds",
                         statistics.median(times[dist]), None, times[dist],
-                        pair_ratio=statistics.median(pr),
-                        ratio_range=[round(min(pr), 3), round(max(pr), 3)])
+                        pair_ratio=statistics.median(pr), pair_ratios=pr,
+                        cpu_ratio=round(statistics.median(cr), 3),
+                        cpu_client_s=round(statistics.median(c[0] for c in cpu[dist]), 3),
+                        cpu_workers_s=round(statistics.median(c[1] for c in cpu[dist]), 3))
             model[mode] = {"rate_1": rays / statistics.median(times["local:1"]),
                            "chunks": len(Plan.make(mesh_arrays(mesh), st).bounds)}
+            _cold(rep, name, samples, mode, max(3, repeat // 2))
         model.update(_serial_parts(rep, mesh, sc, st, res, execs["local:2"]))
         model.update(_per_task(rep, execs["local:2"], mesh, st, quick))
     finally:
-        for key in ("local:1", "local:2"):
+        for key in ("local:1", "local:2", "1x2"):
             execs[key].close()
+        execs["1x2"].owned.close()
     _predict(rep, model, V, samples)
     if not quick:
         _check(rep, model, mesh, st)

@@ -71,6 +71,23 @@ MAX_BATCH = 64
 MAX_ATTEMPTS = 4
 
 
+#: Dask configuration of the ``local:N`` clusters prt starts. Tasks go to the workers
+#: as soon as they are submitted (prt's window bounds them): a worker never waits on a
+#: scheduler round trip between tasks. And no diagnostics that cost CPU on the cores the
+#: chunks need, for a dashboard nobody can see (it is off): the workers' statistical
+#: profiler (a thread sampling every 10 ms), the 20 ms event-loop tick and the 0.5 s
+#: system monitor of every worker and the scheduler (measured on an idle local:2: 10%
+#: of a core together, 4% without them).
+LOCAL_CONFIG = {"distributed.scheduler.worker-saturation": "inf",
+                "distributed.worker.profile.enabled": False,
+                "distributed.admin.tick.interval": "1s",
+                "distributed.admin.system-monitor.interval": "5s",
+                # Dask sets glibc's trim threshold in its workers to return memory to the
+                # OS sooner; setting it turns off glibc's adaptive mmap threshold, so every
+                # large temporary array of a chunk is a fresh mmap and page faults
+                "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
 class WorkersLost(PrtError):
     """Every worker of the cluster is gone: the run cannot go on (resume it later)."""
 
@@ -125,17 +142,19 @@ class DaskExecutor(Executor):
         if self.spec.startswith("local:"):
             import dask
 
-            # tasks go to the workers as soon as they are submitted (our window bounds
-            # them): a worker never waits on a scheduler round trip between chunks
-            with dask.config.set({"distributed.scheduler.worker-saturation": "inf"}):
+            with dask.config.set(LOCAL_CONFIG):
                 self._cluster = dd.LocalCluster(
                     n_workers=int(self.spec[6:]), threads_per_worker=1, processes=True,
-                    host="127.0.0.1", dashboard_address=":0", silence_logs=logging.ERROR)
+                    host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
             address = self._cluster.scheduler_address
         self.address = address
         try:
+            # results of a local cluster come straight from the workers, not through the
+            # scheduler (one hop through loopback, not two); on a remote cluster Dask's
+            # own setting decides (distributed.client.direct-to-workers)
             self.client = dd.Client(address, timeout=self.connect_timeout,
-                                    set_as_default=False)
+                                    set_as_default=False,
+                                    direct_to_workers=True if self._cluster else None)
         except (OSError, TimeoutError) as exc:
             self._close_cluster()
             raise PrtError(f"cannot reach the Dask scheduler at {address} within "
@@ -190,11 +209,11 @@ class DaskExecutor(Executor):
         """Topic handler (client event loop): one task start on a worker."""
         msg = event[1]
         with self._lock:
-            i = msg["i"]
-            self._starts[i] = self._starts.get(i, 0) + 1
-            if self._starts[i] > 1:
-                self.retried += 1
-            self._where[i] = msg["worker"]
+            for i in msg["chunks"]:
+                self._starts[i] = self._starts.get(i, 0) + 1
+                if self._starts[i] > 1:
+                    self.retried += 1
+                self._where[i] = msg["worker"]
             self.workers_seen.add(msg["worker"])
 
     def in_flight(self) -> dict[int, str]:
@@ -248,7 +267,7 @@ class DaskExecutor(Executor):
                 try:
                     if fut.status == "error":
                         raise self._failed(fut, chunks, tasks, shared)
-                    results = fut.result()
+                    results = fut.result().items
                 except CancelledError:
                     # its result or the mesh went with every worker that held them: once
                     # workers are back, send the mesh again if it is lost and redo the task
@@ -321,6 +340,8 @@ class DaskExecutor(Executor):
                 there = [j for j, w in self._where.items() if w == getattr(ws, "address", ws)]
             if len(there) == 1:
                 what = _chunk_text(there[0], tasks[there[0]], shared)
+            elif there:  # the chunks of the task that was running (one start event)
+                what = "one of " + _chunks_text(sorted(there), tasks, shared)
             n = exc.allowed_failures + 1
             return PrtError(f"{what} killed {n} worker{'s' * (n > 1)} in turn (last "
                             f"{getattr(ws, 'address', ws)}, memory limit {_size(limit)}): "
@@ -361,4 +382,13 @@ def _chunk_text(i, args, shared):
         lo, hi = args
         rays = f", {(hi - lo) * st.samples} rays" if st is not None else ""
         text += f" (vertices {lo}..{hi - 1}{rays})"
+    return text
+
+
+def _chunks_text(chunks, tasks, shared):
+    """``chunks 3..11 (vertices 384..1535)``: several chunks of one task."""
+    lo, hi = tasks[chunks[0]], tasks[chunks[-1]]
+    text = f"chunks {chunks[0]}..{chunks[-1]}"
+    if len(lo) == 2 and len(hi) == 2 and all(isinstance(a, int) for a in (*lo, *hi)):
+        text += f" (vertices {lo[0]}..{hi[1] - 1})"
     return text

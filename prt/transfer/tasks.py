@@ -80,14 +80,49 @@ class ChunkOutOfMemory(PrtError):
         self.i, self.worker, self.limit = i, worker, limit
 
 
-def run_chunks(shared: Sequence[Any], fn: Callable[..., Any], batch: Sequence[tuple[int, Sequence[Any]]],
-               expect: dict[str, Any]) -> list[tuple[int, Any, float]]:
-    """The task on a worker: ``[(i, fn(*shared, *args), seconds)]`` for the chunks
-    ``batch`` = [(i, args), ...], after checking the worker's identity.
+class Results:
+    """The results of one task, ``[(i, result, seconds), ...]``, as one object.
 
-    Each start is logged to the scheduler (:data:`TOPIC`) before its work, so the client
-    knows which chunk was running where, and counts a chunk started twice (its first
-    worker died) as retried."""
+    Dask walks lists, tuples and dicts that hold arrays element by element (a header,
+    frames and a ``sizeof`` per element, on the worker and again on the client); one
+    opaque object is pickled in one go (protocol 5: its arrays travel out of band, not
+    copied), which the profile of a worker showed is cheaper per task. Its ``sizeof``
+    (what Dask counts against the worker's memory limit) is the bytes of its arrays.
+    """
+
+    __slots__ = ("items", "nbytes")
+
+    def __init__(self, items: list[tuple[int, Any, float]]) -> None:
+        self.items = items
+        self.nbytes = sum(_nbytes(res) for _, res, _ in items)
+
+    def __sizeof__(self) -> int:
+        return self.nbytes + 64
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (Results, (self.items,))
+
+
+def _nbytes(res):
+    if isinstance(res, np.ndarray):
+        return res.nbytes
+    if isinstance(res, dict):
+        return sum(_nbytes(v) for v in res.values())
+    if isinstance(res, list | tuple):
+        return sum(_nbytes(v) for v in res)
+    return 0
+
+
+def run_chunks(shared: Sequence[Any], fn: Callable[..., Any], batch: Sequence[tuple[int, Sequence[Any]]],
+               expect: dict[str, Any]) -> Results:
+    """The task on a worker: :class:`Results` ``[(i, fn(*shared, *args), seconds)]`` for
+    the chunks ``batch`` = [(i, args), ...], after checking the worker's identity.
+
+    The start of the task is logged to the scheduler (:data:`TOPIC`: its chunks and the
+    worker) before its work, so the client knows which chunks were running where, and
+    counts a chunk started twice (its first worker died) as retried. One event per task,
+    not per chunk: every message costs CPU in the worker, the scheduler and the client,
+    on the cores the chunks need."""
     from distributed import get_worker
 
     worker = get_worker()
@@ -95,9 +130,9 @@ def run_chunks(shared: Sequence[Any], fn: Callable[..., Any], batch: Sequence[tu
     if mine != expect:
         raise WorkerRefused(worker.address, mine, expect)
     shared = _aligned(shared)
+    worker.log_event(TOPIC, {"chunks": [i for i, _ in batch], "worker": worker.address})
     out = []
     for i, args in batch:
-        worker.log_event(TOPIC, {"i": i, "worker": worker.address})
         t0 = time.perf_counter()
         try:
             res = fn(*shared, *args)
@@ -105,7 +140,7 @@ def run_chunks(shared: Sequence[Any], fn: Callable[..., Any], batch: Sequence[tu
             raise ChunkOutOfMemory(i, worker.address,
                                    worker.memory_manager.memory_limit) from None
         out.append((i, res, time.perf_counter() - t0))
-    return out
+    return Results(out)
 
 
 #: id of the shared tuple on this worker -> (that tuple, its aligned copy)
