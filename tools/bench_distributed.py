@@ -82,12 +82,12 @@ def _one_by_two():
     import dask
     import distributed
 
-    from prt.transfer.distributed import LOCAL_CONFIG, DaskExecutor
+    from prt.transfer.distributed import LOCAL_CONFIG, LOCAL_HTTP, DaskExecutor
 
     with dask.config.set(LOCAL_CONFIG):
         cluster = distributed.LocalCluster(
             n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
-            dashboard_address=None, silence_logs=logging.ERROR)
+            silence_logs=logging.ERROR, **LOCAL_HTTP)
     with dask.config.set({"distributed.client.direct-to-workers": True}):
         ex = DaskExecutor(cluster.scheduler_address)
     ex.owned = cluster

@@ -88,6 +88,11 @@ LOCAL_CONFIG = {"distributed.scheduler.worker-saturation": "inf",
                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 
+#: The scheduler's HTTP server of a ``local:N`` cluster: on 127.0.0.1 (Dask binds
+#: 0.0.0.0 for a port given alone), a free port, and no dashboard behind it.
+LOCAL_HTTP = {"dashboard_address": "127.0.0.1:0", "scheduler_kwargs": {"dashboard": False}}
+
+
 class WorkersLost(PrtError):
     """Every worker of the cluster is gone: the run cannot go on (resume it later)."""
 
@@ -109,7 +114,8 @@ class DaskExecutor(Executor):
     """Tasks on a Dask cluster: ``local:N`` or ``tcp://HOST:PORT`` (:func:`check_cluster`).
 
     ``local:N`` starts a ``LocalCluster`` of N single-threaded worker processes on
-    127.0.0.1 (its HTTP endpoint on a free port), owned and closed by this executor; an address connects to
+    127.0.0.1 (its HTTP endpoint on a free port of 127.0.0.1, no dashboard), owned and
+    closed by this executor; an address connects to
     a running scheduler. Use it as a context manager (or call :meth:`close`).
 
     Parameters
@@ -145,7 +151,7 @@ class DaskExecutor(Executor):
             with dask.config.set(LOCAL_CONFIG):
                 self._cluster = dd.LocalCluster(
                     n_workers=int(self.spec[6:]), threads_per_worker=1, processes=True,
-                    host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+                    host="127.0.0.1", silence_logs=logging.ERROR, **LOCAL_HTTP)
             address = self._cluster.scheduler_address
         self.address = address
         try:

@@ -16,7 +16,7 @@ def local_cluster(n_workers=2, **kw):
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(
         n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=":0", silence_logs=50, **kw)
+        dashboard_address="127.0.0.1:0", silence_logs=50, **kw)
     try:
         yield cluster
     finally:

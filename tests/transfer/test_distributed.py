@@ -240,7 +240,7 @@ def test_an_unreachable_scheduler_fails_within_the_timeout():
 
 def test_a_scheduler_without_workers_fails_within_the_timeout():
     dd = distributed
-    with dd.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=":0",
+    with dd.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address="127.0.0.1:0",
                          silence_logs=50) as c:
         with pytest.raises(PrtError, match="no Dask worker joined"):
             DaskExecutor(c.scheduler_address, connect_timeout=1)
