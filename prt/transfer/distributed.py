@@ -45,7 +45,14 @@ from typing import Any
 from prt.errors import PrtError
 from prt.settings import TransferSettings, check_cluster, positive_float
 from prt.transfer.executor import Executor
-from prt.transfer.tasks import TOPIC, ChunkOutOfMemory, WorkerRefused, identity, run_chunks
+from prt.transfer.tasks import (
+    TOPIC,
+    ChunkOutOfMemory,
+    WorkerRefused,
+    identity,
+    run_chunks,
+    warm_up,
+)
 
 log = logging.getLogger("prt")
 
@@ -144,6 +151,7 @@ class DaskExecutor(Executor):
         self._lock = threading.Lock()
         self._idle_since: float | None = None  # since when the cluster has had no worker
         self._cluster = None
+        self._warm: list[Any] = []  # the workers' warm-up tasks (kept until they are done)
         address = self.spec
         if self.spec.startswith("local:"):
             import dask
@@ -171,6 +179,11 @@ class DaskExecutor(Executor):
         except BaseException:
             self.close()
             raise
+        # every worker loads its kernels now, while the client reads the scene and plans
+        # (not in the first chunk, with the whole run waiting on it); nothing waits here
+        self._warm = [self.client.submit(warm_up, key=f"prt-warm-{uuid.uuid4().hex[:12]}",
+                                         workers=[w], allow_other_workers=False, pure=False)
+                      for w in self.client.nthreads()]
 
     # ------------------------------------------------------------------ connection
 
@@ -193,6 +206,7 @@ class DaskExecutor(Executor):
 
     def close(self) -> None:
         """Disconnect (and stop the ``local:N`` cluster this executor started)."""
+        self._warm = []
         with contextlib.suppress(Exception):
             self.client.close()
         self._close_cluster()

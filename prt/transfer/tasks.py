@@ -143,6 +143,33 @@ def run_chunks(shared: Sequence[Any], fn: Callable[..., Any], batch: Sequence[tu
     return Results(out)
 
 
+def warm_up() -> float:
+    """Load, on this worker, what the first chunk of a run would otherwise wait for: the
+    estimators' modules and their compiled kernels (numba's on-disk cache, per process),
+    by computing shadowed and interreflected chunks of a tetrahedron (the kernels are
+    the same for every mesh and size). Sent to every worker at connect, so the workers
+    do it while the client is still reading the scene and planning. Returns its seconds.
+    """
+    from types import SimpleNamespace
+
+    from prt.settings import TransferSettings
+    from prt.transfer.estimators import ESTIMATORS
+    from prt.transfer.plan import Plan, mesh_arrays
+
+    t0 = time.perf_counter()
+    p = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=np.float64)
+    tetra = SimpleNamespace(positions=p, normals=p / np.sqrt(3.0),
+                            faces=np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]),
+                            albedo=np.full((4, 3), 0.5))
+    for mode in ("shadowed", "interreflected"):
+        st = TransferSettings(mode=mode, samples=16, bounces=1)
+        plan = Plan.make(mesh_arrays(tetra), st)
+        ESTIMATORS[mode](*_aligned((plan.geometry, st)), 0, 4)
+    with _ALIGNED_LOCK:
+        _ALIGNED.clear()
+    return time.perf_counter() - t0
+
+
 #: id of the shared tuple on this worker -> (that tuple, its aligned copy)
 _ALIGNED: dict[int, tuple[Any, Any]] = {}
 _ALIGNED_LOCK = threading.Lock()

@@ -148,12 +148,54 @@ def test_glossy_kinds_give_the_same_bytes(scene, executor, mode):
         assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), k
 
 
+def _worker_setup():
+    import os
+
+    import dask
+    return (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+            dask.config.get("distributed.worker.profile.enabled"),
+            dask.config.get("distributed.scheduler.worker-saturation"))
+
+
+def _listening(pid):
+    import psutil
+    return [c.laddr.ip for c in psutil.Process(pid).net_connections("inet")
+            if c.status == psutil.CONN_LISTEN]
+
+
 def test_one_worker_gives_the_same_bytes(scene):
+    import os
+
     st = settings("interreflected")
     with DaskExecutor("local:1") as ex:
+        # the workers loaded their kernels at connect (a tetrahedron's chunks of both modes)
+        assert all(f.result(timeout=60) > 0 for f in ex._warm)
+        # prt's local configuration reached the worker: glibc's adaptive mmap threshold
+        # (no trim threshold), no profiler, tasks sent at once
+        assert ex.client.run(_worker_setup) == {w: (None, False, "inf")
+                                               for w in ex.client.nthreads()}
+        # every server of the cluster (scheduler, HTTP, nanny, worker) on 127.0.0.1 only
+        ips = _listening(os.getpid()) + [ip for pid in worker_pids(ex.client).values()
+                                         for ip in _listening(pid)]
+        assert ips and set(ips) == {"127.0.0.1"}
         far = compute(scene, st, executor=ex, **KW)
         assert len(ex.workers_seen) == 1
     assert far.coeffs.tobytes() == compute(scene, st, threads=2, **KW).coeffs.tobytes()
+
+
+def test_a_task_result_travels_as_one_object_with_its_size():
+    import pickle
+
+    from prt.transfer.tasks import Results
+    items = [(3, {"T": np.arange(12.0).reshape(3, 4), "hits": np.arange(5, dtype=np.int32)},
+              0.5), (4, {"T": np.ones((2, 4))}, 0.25)]
+    r = Results(items)
+    assert r.nbytes == 96 + 20 + 64 and r.__sizeof__() >= r.nbytes
+    back = pickle.loads(pickle.dumps(r, protocol=5))
+    assert [(i, s) for i, _, s in back.items] == [(3, 0.5), (4, 0.25)]
+    for (_, a, _), (_, b, _) in zip(items, back.items, strict=True):
+        assert a.keys() == b.keys()
+        assert all(a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes() for k in a)
 
 
 def test_chunks_stream_into_the_store_and_a_killed_client_resumes(scene, executor, tmp_path):
