@@ -170,9 +170,12 @@ def test_one_worker_gives_the_same_bytes(scene):
     with DaskExecutor("local:1") as ex:
         # the workers loaded their kernels at connect (a tetrahedron's chunks of both modes)
         assert all(f.result(timeout=60) > 0 for f in ex._warm)
-        # prt's local configuration reached the worker: glibc's adaptive mmap threshold
-        # (no trim threshold), no profiler, tasks sent at once
-        assert ex.client.run(_worker_setup) == {w: (None, False, "inf")
+        # prt's local configuration reached the worker: no trim threshold added (glibc's
+        # adaptive mmap threshold; a Dask nanny started earlier in this process may have
+        # put Dask's into the environment, which children inherit), no profiler, tasks
+        # sent at once
+        trim = os.environ.get("MALLOC_TRIM_THRESHOLD_")
+        assert ex.client.run(_worker_setup) == {w: (trim, False, "inf")
                                                for w in ex.client.nthreads()}
         # every server of the cluster (scheduler, HTTP, nanny, worker) on 127.0.0.1 only
         ips = _listening(os.getpid()) + [ip for pid in worker_pids(ex.client).values()
