@@ -164,7 +164,8 @@ def warm_up() -> float:
     for mode in ("shadowed", "interreflected"):
         st = TransferSettings(mode=mode, samples=16, bounces=1)
         plan = Plan.make(mesh_arrays(tetra), st)
-        ESTIMATORS[mode](*_aligned((plan.geometry, st)), 0, 4)
+        fn: Callable[..., Any] = ESTIMATORS[mode]
+        fn(*_aligned((plan.geometry, st)), 0, 4)
     with _ALIGNED_LOCK:
         _ALIGNED.clear()
     return time.perf_counter() - t0
