@@ -246,34 +246,55 @@ class Scene:
 
 
 @jit
-def _packet(K, s, o, d, tfar, buf, valid):
-    """Fill the SoA packet ``buf`` (21 K float32 words, 64-byte aligned) with rays
-    s..s+K-1 (lanes past the last ray inactive); hit primID/geomID/instID invalid."""
+def _packet_init(K, buf, valid):
+    """The words of the SoA packet ``buf`` (21 K float32, 64-byte aligned) that no ray
+    and no Embree call changes, written once per kernel call: tnear = 0 (as embreex:
+    callers offset their origins), time 0, mask (every geometry), id, flags; every lane
+    valid. Embree writes only tfar (both queries) and the hit words (INTERSECT)."""
     w = buf.view(np.uint32)
     for k in range(K):
-        r = s + k
-        if r < o.shape[0]:
-            valid[k] = -1
-            buf[k] = o[r, 0]
-            buf[K + k] = o[r, 1]
-            buf[2 * K + k] = o[r, 2]
-            buf[4 * K + k] = d[r, 0]
-            buf[5 * K + k] = d[r, 1]
-            buf[6 * K + k] = d[r, 2]
-            buf[8 * K + k] = tfar[r] if tfar.shape[0] > 0 else np.inf
+        valid[k] = -1
+        buf[3 * K + k] = 0.0
+        buf[7 * K + k] = 0.0
+        w[9 * K + k] = _INVALID_ID
+        w[10 * K + k] = k
+        w[11 * K + k] = 0
+
+
+@jit
+def _packet(K, s, o, d, tfar, buf, valid):
+    """Load rays s..s+K-1 into ``buf`` (set up by :func:`_packet_init`): origin,
+    direction and tfar (``tfar`` (N,) or empty for unbounded). A full packet takes
+    straight copies (the per-ray cost at 64 rays per vertex is ~7% of Embree's own,
+    so no branch per lane); in the last, partial one the lanes past the end are made
+    inactive (and hold a finite ray)."""
+    n = o.shape[0]
+    if s + K <= n:
+        for k in range(K):
+            buf[k] = o[s + k, 0]
+            buf[K + k] = o[s + k, 1]
+            buf[2 * K + k] = o[s + k, 2]
+            buf[4 * K + k] = d[s + k, 0]
+            buf[5 * K + k] = d[s + k, 1]
+            buf[6 * K + k] = d[s + k, 2]
+        if tfar.shape[0] > 0:
+            for k in range(K):
+                buf[8 * K + k] = tfar[s + k]
         else:
-            valid[k] = 0
-            for f in (0, 1, 2, 5, 6, 8):
-                buf[f * K + k] = 0.0
-            buf[4 * K + k] = 1.0  # an inactive lane still holds a finite ray
-        buf[3 * K + k] = 0.0  # tnear = 0, as embreex: callers offset their origins
-        buf[7 * K + k] = 0.0  # time
-        w[9 * K + k] = _INVALID_ID  # mask: every geometry
-        w[10 * K + k] = k  # id
-        w[11 * K + k] = 0  # flags
-        w[17 * K + k] = _INVALID_ID  # primID
-        w[18 * K + k] = _INVALID_ID  # geomID
-        w[19 * K + k] = _INVALID_ID  # instID[0]
+            for k in range(K):
+                buf[8 * K + k] = np.inf
+        return
+    for k in range(K):
+        r = s + k
+        live = r < n
+        valid[k] = -1 if live else 0
+        buf[k] = o[r, 0] if live else 0.0
+        buf[K + k] = o[r, 1] if live else 0.0
+        buf[2 * K + k] = o[r, 2] if live else 0.0
+        buf[4 * K + k] = d[r, 0] if live else 1.0
+        buf[5 * K + k] = d[r, 1] if live else 0.0
+        buf[6 * K + k] = d[r, 2] if live else 0.0
+        buf[8 * K + k] = (tfar[r] if tfar.shape[0] > 0 else np.inf) if live else 0.0
 
 
 @jit
@@ -292,6 +313,7 @@ def occluded_kernel(scene: int, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, 
     K = WIDTH
     n = o.shape[0]
     buf, valid = _workspace(K)
+    _packet_init(K, buf, valid)
     for s in range(0, n, K):
         _packet(K, s, o, d, tfar, buf, valid)
         _occluded16(valid.ctypes, scene, buf.ctypes, 0)
@@ -309,8 +331,13 @@ def intersect_kernel(scene: int, o: np.ndarray, d: np.ndarray, prim: np.ndarray,
     buf, valid = _workspace(K)
     w = buf.view(np.uint32)
     none = np.empty(0, dtype=np.float32)
+    _packet_init(K, buf, valid)
     for s in range(0, n, K):
         _packet(K, s, o, d, none, buf, valid)
+        for k in range(K):  # Embree writes these at a hit; a miss must find them invalid
+            w[17 * K + k] = _INVALID_ID  # primID
+            w[18 * K + k] = _INVALID_ID  # geomID
+            w[19 * K + k] = _INVALID_ID  # instID[0]
         _intersect8(valid.ctypes, scene, buf.ctypes, 0)
         for k in range(min(K, n - s)):
             r = s + k
