@@ -129,6 +129,35 @@ def test_packet_tails_and_lanes(scenes, rng):
                               emb.intersect(o[:n], d[:n]).prim)
 
 
+def test_packet_state_does_not_leak_between_packets(scenes, rng):
+    """The kernels write the constant words of a packet once per call and reload only
+    the rays: a lane's answer must not depend on the packet before it. Rays alternate
+    hit / miss (and short / unbounded tfar) from packet to packet, lane by lane; one call
+    over all of them must equal each ray cast alone and embreex, bit for bit."""
+    v, f, packet, emb = scenes
+    K = max(embree.WIDTH, embree.INTERSECT_WIDTH)
+    n = 8 * K + 5  # full packets of both widths and a partial one
+    hit = (np.arange(n) // embree.INTERSECT_WIDTH + np.arange(n)) % 2 == 0
+    target = v[f[rng.integers(0, len(f), n)]].mean(axis=1)  # face centroids
+    o = np.where(hit[:, None], np.array([0.05, -0.1, 6.0]), np.array([0.0, 0.0, 9.0]))
+    d = np.where(hit[:, None], target - o, rng.normal(size=(n, 3)) * [1, 1, 0] + [0, 0, 1])
+    tfar = np.where(np.arange(n) % 3 == 0, 0.5, np.inf)  # short rays stop before any face
+    whole = packet.occluded(o, d, tfar=tfar, parallel=False)
+    alone = np.array([packet.occluded(o[i:i + 1], d[i:i + 1], tfar=tfar[i:i + 1])[0]
+                      for i in range(n)])
+    assert np.array_equal(whole, alone)
+    assert np.array_equal(whole, emb.occluded(o, d, tfar=tfar))
+    assert whole.sum() == np.count_nonzero(hit & (tfar > 1))  # both outcomes occur
+    hw = packet.intersect(o, d, parallel=False)
+    he = emb.intersect(o, d)
+    assert np.array_equal(hw.prim >= 0, hit)
+    for i in range(n):
+        h1 = packet.intersect(o[i:i + 1], d[i:i + 1])
+        for x, y, z in ((hw.prim, h1.prim, he.prim), (hw.u, h1.u, he.u), (hw.v, h1.v, he.v),
+                        (hw.t, h1.t, he.t)):
+            assert x[i] == y[0] == z[i] or (np.isinf(x[i]) and np.isinf(y[0]) and np.isinf(z[i]))
+
+
 def test_path_selection(monkeypatch):
     v, f = _mesh()
     monkeypatch.setenv("PRT_RAYS", "embreex")
