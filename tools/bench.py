@@ -14,9 +14,12 @@ Stages (issue 7):
   (``PRT_RAYS=embreex``) on the same rays (the precompute's own per-vertex directions and
   origins, ``prt.transfer.plan.vertex_rays``, from a run of bunny vertices), OCCLUDED and
   INTERSECT, at 64, 256 and 4096 rays per vertex, paired run by run (wall and CPU time);
-  and the BVH build quality: LOW and HIGH against MEDIUM, build time and packet OCCLUDED
-  rate at 64 and 4096 rays per vertex, paired in CPU time (each trace record holds the
-  implied CPU seconds of a whole precompute, build + trace, for it and for MEDIUM).
+  the packet fill alone (no Embree call) against the whole OCCLUDED call, and packets
+  across 16 neighbouring vertices (rays sorted by direction, ``tools/bench_rays.py``)
+  against the per-vertex cast order; and the BVH build quality: LOW and HIGH against
+  MEDIUM, build time and packet OCCLUDED rate at 64 and 4096 rays per vertex, paired in
+  CPU time (each trace record holds the implied CPU seconds of a whole precompute,
+  build + trace, for it and for MEDIUM).
 * ``precompute`` — shadowed and interreflected (2 bounces) transfer
   (``prt.transfer.compute.compute``) on the full-resolution Stanford bunny at 256 samples
   per vertex, in rays/s: the raw packet rate against raw embreex, the precompute against
@@ -349,6 +352,34 @@ def bench_rays(rep, quick, repeat):
                     len(o) / med, "rays/s", len(o) / base, "embreex (paired, CPU time)", med,
                     first, runs, pair_ratio=ratio, pair_ratios=pr, rays=len(o),
                     rays_per_vertex=S)
+    # Where the time goes and which order packs best: the packet fill alone (no Embree
+    # call) against the whole OCCLUDED call, and packets across 16 neighbouring vertices
+    # (rays sorted by direction cell) against the precompute's per-vertex cast order
+    import bench_rays
+
+    cpu = time.process_time
+    for S in (64, 256, 4096):
+        o, d = rays[S]
+        trace, fill, first, runs, ratio, pr = paired(
+            lambda o=o, d=d: _query(scenes["packet"], "OCCLUDED", o, d),
+            lambda o=o, d=d: bench_rays.fill_only(o, d), repeat, cpu)
+        rep.add("rays", f"packet fill alone (no Embree call), {S} rays/vertex, per CPU "
+                f"second", len(o) / fill, "rays/s", len(o) / trace,
+                "whole packet OCCLUDED (paired, CPU time)", fill, first, runs,
+                pair_ratio=ratio, pair_ratios=pr, share_of_trace=fill / trace)
+        if S == 4096:
+            continue
+        perm = bench_rays.across_vertices(d, S)
+        o2, d2 = np.ascontiguousarray(o[perm]), np.ascontiguousarray(d[perm])
+        assert np.array_equal(_query(scenes["packet"], "OCCLUDED", o2, d2),
+                              _query(scenes["packet"], "OCCLUDED", o, d)[perm])
+        base, med, first, runs, ratio, pr = paired(
+            lambda o=o, d=d: _query(scenes["packet"], "OCCLUDED", o, d),
+            lambda o=o2, d=d2: _query(scenes["packet"], "OCCLUDED", o, d), repeat, cpu)
+        rep.add("rays", f"packet OCCLUDED, {S} rays/vertex, packets across 16 vertices by "
+                f"direction, per CPU second", len(o) / med, "rays/s", len(o) / base,
+                "per-vertex cast order (paired, CPU time)", med, first, runs,
+                pair_ratio=ratio, pair_ratios=pr)
     # BVH build quality: LOW and HIGH against MEDIUM (the default), build and packet
     # OCCLUDED trace paired in CPU time (a thread per core, one kernel call per piece)
     v32 = np.ascontiguousarray(bunny.positions, np.float32)
@@ -364,7 +395,6 @@ def bench_rays(rep, quick, repeat):
             built[q].handle, o[s:s + step], d[s:s + step], none, out[s:s + step]),
             range(0, len(o), step)))
 
-    cpu = time.process_time
     med_build, _, _ = timed(lambda: embree.Scene(v32, f32, quality=1), repeat)
     rep.add("rays", f"BVH build, quality MEDIUM ({path.name}, F={len(f32)})",
             med_build * 1e3, "ms", median_s=med_build, higher_is_better=False)
