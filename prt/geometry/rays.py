@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from prt._jit import jit
 from prt.constants import (
     FLOAT32_EPS,
     RAY_OFFSET_EDGE_FACTOR,
@@ -22,6 +23,43 @@ from prt.constants import (
     RAY_OFFSET_FLOOR_ULPS,
 )
 from prt.geometry.mesh import diagonal
+
+
+@jit
+def _longest_edge_kernel(P, F, edge):
+    """edge[v] = max(edge[v], length of each edge of the faces F (F, 3) at v); P (V, 3).
+    A maximum is exact in any order; lengths are sqrt((dx^2 + dy^2) + dz^2), as
+    ``np.linalg.norm`` sums three terms."""
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        for f in range(F.shape[0]):
+            i, j = F[f, a], F[f, b]
+            dx = P[i, 0] - P[j, 0]
+            dy = P[i, 1] - P[j, 1]
+            dz = P[i, 2] - P[j, 2]
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if length > edge[i] or np.isnan(length):  # NaN wins, as in np.maximum
+                edge[i] = length
+            if length > edge[j] or np.isnan(length):
+                edge[j] = length
+
+
+@jit
+def _arms_kernel(P, F, acc, size):
+    """acc[v] += centroid - P[v] and size[v] += |centroid - P[v]| over the faces at v, in
+    the order of ``np.add.at`` over corner k = 0, 1, 2 and then faces (the sums are
+    bit for bit those of the numpy formulation: centroid ((p0 + p1) + p2) / 3 as
+    ``mean``, lengths as ``np.linalg.norm``)."""
+    for k in range(3):
+        for f in range(F.shape[0]):
+            v = F[f, k]
+            a, b, c = F[f, 0], F[f, 1], F[f, 2]
+            ax = (P[a, 0] + P[b, 0] + P[c, 0]) / 3.0 - P[v, 0]
+            ay = (P[a, 1] + P[b, 1] + P[c, 1]) / 3.0 - P[v, 1]
+            az = (P[a, 2] + P[b, 2] + P[c, 2]) / 3.0 - P[v, 2]
+            acc[v, 0] += ax
+            acc[v, 1] += ay
+            acc[v, 2] += az
+            size[v] += np.sqrt(ax * ax + ay * ay + az * az)
 
 
 def ray_offsets(positions: ArrayLike, faces: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -35,12 +73,8 @@ def ray_offsets(positions: ArrayLike, faces: ArrayLike | None = None) -> NDArray
     floor = RAY_OFFSET_FLOOR_ULPS * FLOAT32_EPS * np.max(np.abs(P), axis=1)
     eps = np.full(P.shape[0], RAY_OFFSET_FACTOR * diagonal(P))
     if faces is not None:
-        F = np.asarray(faces, dtype=np.int64)
         edge = np.zeros(P.shape[0])
-        for a, b in ((0, 1), (1, 2), (2, 0)):
-            length = np.linalg.norm(P[F[:, a]] - P[F[:, b]], axis=1)
-            np.maximum.at(edge, F[:, a], length)
-            np.maximum.at(edge, F[:, b], length)
+        _longest_edge_kernel(P, np.asarray(faces, dtype=np.int64), edge)
         local = RAY_OFFSET_EDGE_FACTOR * edge
         eps = np.where(local > 0.0, np.minimum(eps, local), eps)  # a lone point: no edges
     return np.maximum(eps, floor)
@@ -63,11 +97,7 @@ def inward_directions(positions: ArrayLike, faces: ArrayLike, normals: ArrayLike
     N = np.asarray(normals, dtype=np.float64)
     acc = np.zeros_like(P)
     size = np.zeros(P.shape[0])
-    centroid = P[F].mean(axis=1)
-    for k in range(3):
-        arm = centroid - P[F[:, k]]
-        np.add.at(acc, F[:, k], arm)
-        np.add.at(size, F[:, k], np.linalg.norm(arm, axis=1))
+    _arms_kernel(P, F, acc, size)
     acc -= np.sum(acc * N, axis=1, keepdims=True) * N
     norm = np.linalg.norm(acc, axis=1)
     # a full symmetric fan (the inside of a regular grid) sums to rounding noise: no
