@@ -32,14 +32,14 @@ from prt.sh.basis import eval_into  # numba-callable basis kernel
 
 
 @jit
-def _rays_kernel(P, N, eps, lo, hi, base, ubase, cast, ucast, glossy, seed, O, D, R, J):
+def _rays_kernel(P, N, eps, lo, hi, cbase, ucbase, glossy, seed, O, D, R, J):
     """Origins O and directions D (float32, ((hi-lo)*S, 3)) of vertices lo..hi-1; R
     ((hi-lo), 3, 3) and J ((hi-lo),) receive each vertex's frame and base-set index.
-    Vertices with ``glossy[v]`` take their directions from the uniform sets ``ubase``,
-    the others from the cosine-weighted ``base`` (same shape). Each vertex's rays are in
-    cast order: ray b*S + c is direction cast[J[b], c] (ucast for glossy vertices)."""
-    S = base.shape[1]
-    n_sets = base.shape[0]
+    ``cbase`` (n_sets, S, 3) holds the cosine-weighted base sets already in cast order
+    (ray b*S + c is direction cbase[J[b], c] = base[J[b], cast[J[b], c]]); vertices with
+    ``glossy[v]`` take theirs from the uniform sets ``ucbase`` (same shape)."""
+    S = cbase.shape[1]
+    n_sets = cbase.shape[0]
     for b in range(hi - lo):
         v = lo + b
         nx, ny, nz = N[v, 0], N[v, 1], N[v, 2]
@@ -48,12 +48,10 @@ def _rays_kernel(P, N, eps, lo, hi, base, ubase, cast, ucast, glossy, seed, O, D
         ox = P[v, 0] + eps[v] * nx
         oy = P[v, 1] + eps[v] * ny
         oz = P[v, 2] + eps[v] * nz
-        src = ubase if glossy[v] else base
-        order = ucast if glossy[v] else cast
+        src = ucbase[j] if glossy[v] else cbase[j]
         for c in range(S):
             r = b * S + c
-            k = order[j, c]
-            lx, ly, lz = src[j, k, 0], src[j, k, 1], src[j, k, 2]
+            lx, ly, lz = src[c, 0], src[c, 1], src[c, 2]
             O[r, 0] = ox
             O[r, 1] = oy
             O[r, 2] = oz
@@ -104,6 +102,12 @@ def _base_order_kernel(x, J, cast, ucast, glossy, out):
             dst = b * S + order[j, c]
             for q in range(x.shape[1]):
                 out[dst, q] = x[b * S + c, q]
+
+
+def _in_cast_order(base, cast):
+    """base (n_sets, S, 3) with each set's directions in its cast order (n_sets, S)
+    (C-contiguous, so the ray kernel reads them in sequence)."""
+    return np.ascontiguousarray(np.take_along_axis(base, cast[..., None], axis=1))
 
 
 def cast_order(base: np.ndarray, cells: int = 8) -> NDArray[np.int64]:
@@ -175,6 +179,7 @@ class Sampler:
         self.order = order
         self.base = base_sets(samples, N_BASE_SETS)
         self.cast = cast_order(self.base)
+        self.cbase = _in_cast_order(self.base, self.cast)
         self.lam = zonal.clamped_cosine(order)
 
     @functools.cached_property
@@ -186,6 +191,12 @@ class Sampler:
     def ucast(self) -> NDArray[np.int64]:
         """The cast order of :attr:`ubase` (:func:`cast_order`)."""
         return cast_order(self.ubase)
+
+    @functools.cached_property
+    def ucbase(self) -> NDArray[np.float64]:
+        """:attr:`ubase` in its cast order (as :attr:`cbase` is :attr:`base` in
+        :attr:`cast`)."""
+        return _in_cast_order(self.ubase, self.ucast)
 
     def rays(self, P: np.ndarray, N: np.ndarray, eps: np.ndarray, lo: int, hi: int, seed: int,
              glossy: np.ndarray | None = None
@@ -201,11 +212,10 @@ class Sampler:
         R = np.empty((B, 3, 3))
         J = np.empty(B, dtype=np.int64)
         if glossy is None or not glossy[lo:hi].any():
-            glossy, ubase, ucast = np.zeros(hi, dtype=np.bool_), self.base, self.cast
+            glossy, ucbase = np.zeros(hi, dtype=np.bool_), self.cbase
         else:
-            ubase, ucast = self.ubase, self.ucast
-        _rays_kernel(P, N, eps, lo, hi, self.base, ubase, self.cast, ucast, glossy, seed,
-                     O, D, R, J)
+            ucbase = self.ucbase
+        _rays_kernel(P, N, eps, lo, hi, self.cbase, ucbase, glossy, seed, O, D, R, J)
         return O, D, R, J
 
     def to_base_order(self, x: np.ndarray, J: np.ndarray, glossy: np.ndarray | None = None) -> np.ndarray:

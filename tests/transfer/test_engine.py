@@ -110,6 +110,10 @@ def test_cast_order_is_a_coherent_permutation_undone_exactly():
         lattice = np.mean([step(b) for b in base])
         coherent = np.mean([step(b[c]) for b, c in zip(base, cast, strict=True)])
         assert coherent < 0.25 * lattice
+    # the ray kernel reads the sets already permuted: exactly base[j, cast[j]]
+    for cb, base, cast in ((smp.cbase, smp.base, smp.cast), (smp.ucbase, smp.ubase, smp.ucast)):
+        assert cb.flags.c_contiguous
+        assert all(np.array_equal(cb[j], base[j][cast[j]]) for j in range(len(base)))
     N = np.tile([0.0, 0.0, 1.0], (4, 1))
     glossy = np.array([False, True, False, True])
     O, D, R, J = smp.rays(np.zeros((4, 3)), N, np.zeros(4), 0, 4, 1, glossy)
@@ -131,7 +135,7 @@ def test_kernels_match_their_python_versions(scene):
     P, N = scene.positions, scene.normals
     eps = rays.ray_offsets(P)
     glossy = np.arange(P.shape[0]) % 2 == 0  # both kinds of vertex in the range
-    args = (P, N, eps, 3, 7, smp.base, smp.ubase, smp.cast, smp.ucast, glossy, 5)
+    args = (P, N, eps, 3, 7, smp.cbase, smp.ucbase, glossy, 5)
     outs = [[np.empty((32, 3), np.float32), np.empty((32, 3), np.float32),
              np.empty((4, 3, 3)), np.empty(4, np.int64)] for _ in range(2)]
     sampler._rays_kernel(*args, *outs[0])
