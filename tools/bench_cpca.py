@@ -63,8 +63,11 @@ def _cost(c, kind, V, C, G):
     per_cluster = K * (N + 1) * (D * 4) / n  # reading means and components, amortised
     per = getattr(c, "rows_per_vertex", 1) if G else 1  # 3: a row per channel (shared)
     plain = C * C * 3 if G else D  # M L: C*C multiply-adds per channel
-    return {"bytes_plain": (C * C * kind.channels if G else D) * 4, "macs_plain": plain,
-            "bytes_cpca": per * (4 + N * wbytes) + per_cluster,
+    # the diffuse kinds also read the albedo and write the radiance: 24 B per vertex
+    return {"bytes_plain": (C * C * kind.channels if G else D) * 4 + (0 if G else 24),
+            "macs_plain": plain,
+            # 4: each row's output index (int32) in the cluster-sorted tiles
+            "bytes_cpca": per * (4 + N * wbytes) + per_cluster + (0 if G else 24),
             "macs_cpca": N * outputs + K * (N + 1) * (3 * C * C if G else D) / n}
 
 
@@ -88,10 +91,13 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
     pc = prepare(c, c.kind)  # the compressed kind's PackedTransfer, as P is the plain one's
     if not P.kind.per_pixel:
         out = np.empty((len(albedo), 3), np.float32)
+        n = _calls(len(albedo))
         bmed, med, _, runs, ratio, pr = paired(
-            lambda: shade(P, light, albedo, out),
-            lambda: shade(pc, light, albedo, out), repeat)
-        rep.add("cpca", f"{name}: shade", med * 1e3, "ms", bmed * 1e3,
+            lambda: [shade(P, light, albedo, out) for _ in range(n)],
+            lambda: [shade(pc, light, albedo, out) for _ in range(n)], repeat)
+        bmed, med, runs = bmed / n, med / n, [r / n for r in runs]
+        rep.add("cpca", f"{name}: shade (one call; timed {n} in a row)", med * 1e3, "ms",
+                bmed * 1e3,
                 "uncompressed packed shade (paired)", med, None, runs,
                 higher_is_better=False, pair_ratio=ratio, pair_ratios=pr)
         big = _tiled_ratio(rep, name, repeat, P, c, light)
@@ -112,6 +118,12 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
     return ratio, fratio
 
 
+def _calls(V, work=2_000_000):
+    """How many shading calls of V vertices to time in a row: about ``work`` vertices, a
+    timing long enough (some ms) for the clock and the scheduler's slices."""
+    return max(1, work // max(V, 1))
+
+
 def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
     """Shading paired at ~1M vertices (the mesh's transfer repeated, its compressed form
     with the same clusters): where the uncompressed kernel is bound by memory, not by
@@ -127,7 +139,7 @@ def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
     T = np.tile(P.unpack(), (reps,) + (1,) * (P.unpack().ndim - 1))
     big = registry.get(c.kind).pack(dataclasses.replace(  # packed anew: its own weights
         c, cluster=np.tile(c.cluster, reps), weights=np.tile(c.weights, (reps, 1)),
-        stacked=None, decoded=None))
+        stacked=None, tiled=None))
     pbig = prepare(big, big.kind)
     Pb = prepare(T)
     albedo = np.full((len(T), 3), 0.5, np.float32)
@@ -148,7 +160,7 @@ def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
     bandwidth = 2 * src.nbytes / cmed  # bytes per second
     rows = big
     moved = {"plain": Pb.nbytes + 2 * out.nbytes,  # transfer + albedo + radiance
-             "cpca": rows.cluster.nbytes + rows.frame_weights().nbytes + 2 * out.nbytes}
+             "cpca": rows.frame_tiles().nbytes + 2 * out.nbytes}  # tiles: weights, dest
     bound = {k: 100 * b / bandwidth / t for (k, b), t in zip(moved.items(), (bmed, med),
                                                             strict=True)}
     rep.add("cpca", f"{name}: shade, tiled to V={len(T)}", med * 1e3, "ms", bmed * 1e3,

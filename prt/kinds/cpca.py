@@ -40,7 +40,6 @@ from numpy.typing import NDArray
 
 from prt.errors import PrtError
 from prt.kinds.base import TransferKind
-from prt.kinds.cpca_kernel import NO_SCALE, combine, frame_products
 from prt.kinds.cpca_rows import PREFIX, CpcaRows, names
 from prt.kinds.glossy import (
     GLOSSY,
@@ -56,20 +55,6 @@ from prt.kinds.vector import CHANNEL, SCALAR, VectorKind
 
 __all__ = ["CpcaGlossy", "CpcaRows", "compressed_kind", "full_matrices", "is_compressed",
            "symmetric_rows"]
-
-def _vector_products(rows, lanes, light):
-    """(M, 3) float64: per channel c, sum_i x[i(, c)] L[i, c] of the stacked rows (M,
-    C*lanes), float64 (a few thousand rows: numpy)."""
-    X = rows.stacked if rows.stacked is not None else rows.stack().astype(np.float64)
-    if lanes == 1:
-        return X @ light
-    # one product with the (3C, 3) block-diagonal lighting: row i*3 + c holds L[i, c]
-    # in column c
-    C = light.shape[0]
-    diag = np.zeros((C, 3, 3))
-    diag[:, [0, 1, 2], [0, 1, 2]] = light
-    return X @ diag.reshape(3 * C, 3)
-
 
 def _triangle(C):
     """The (row, column) indices of the i <= j entries of a (C, C) matrix, row by row."""
@@ -103,20 +88,17 @@ def _combine_channels(rows, products, out):
     basis shared by the channels) and the products (K (N + 1), C, 3) of their stacked
     means and components with all three channels of the lighting: row (g, c) needs only
     channel c of its cluster's products, so the kernel sees 3 K clusters of C outputs,
-    (k, c) = 3 k + c. Returns the count of non-finite rows."""
+    (k, c) = 3 k + c, and writes row (g, c) to out[g, :, c]. Returns the count of
+    non-finite rows."""
     K, N = rows.clusters, rows.components
     C = products.shape[1]
     P = products.reshape(K, N + 1, C, 3).transpose(0, 3, 1, 2).reshape(3 * K * (N + 1), C)
-    cluster = 3 * rows.cluster + np.tile(np.arange(3, dtype=np.int32), rows.cluster.size // 3)
-    by_channel = np.empty((rows.cluster.size, C), np.float32)
-    bad = combine(cluster, rows.frame_weights(), *frame_products(P, 3 * K, N), NO_SCALE,
-                  by_channel)
-    out[...] = by_channel.reshape(-1, 3, C).transpose(0, 2, 1)
-    return bad
+    return rows.combine(P, out, per=3)
 
 
-def _shade_rows(rows, lanes, light, albedo, out):
-    return rows.combine(_vector_products(rows, lanes, light), out, albedo)
+def _shade_rows(rows, light, albedo, out):
+    return rows.shade(np.ascontiguousarray(light, np.float64),
+                      np.ascontiguousarray(albedo, np.float32), out)
 
 
 class _Compressed:
@@ -161,13 +143,14 @@ class CpcaVectorKind(_Compressed, TransferKind):
         return V, C
 
     def pack(self, coeffs: CpcaRows) -> CpcaRows:
-        """The stacked means and components in float64 (:func:`_vector_products`) and
-        the weights decoded to float32, once."""
+        """The stacked means and components in float64
+        (:meth:`CpcaRows.vector_stack`) and the weights in the kernel's tiles
+        (:class:`prt.kinds.cpca_kernel.Tiles`), once."""
         self.check(coeffs)
         if coeffs.stacked is not None:
             return coeffs
-        return dataclasses.replace(coeffs, stacked=coeffs.stack().astype(np.float64),
-                                   decoded=coeffs.frame_weights())
+        return dataclasses.replace(coeffs, stacked=coeffs.vector_stack(),
+                                   tiled=coeffs.frame_tiles())
 
     def decompress(self, coeffs: CpcaRows) -> NDArray[np.float32]:
         """The source kind's plain transfer (float32) reconstructed."""
@@ -175,7 +158,7 @@ class CpcaVectorKind(_Compressed, TransferKind):
 
     def shade(self, data: CpcaRows, n_vertices: int, light: np.ndarray, albedo: np.ndarray,
               out: np.ndarray, packed: bool, view: np.ndarray | None = None) -> int:
-        return _shade_rows(data, self.vector_kind.channels, light, albedo, out)
+        return _shade_rows(data, light, albedo, out)
 
     def features(self, coeffs: CpcaRows) -> NDArray[np.float64]:
         return self.vector_kind.features(self.decompress(coeffs))
@@ -287,7 +270,8 @@ class CpcaGlossyKind(_Compressed, GlossyKind):
             coeffs, vector=CPCA_KINDS[self.vector_kind.name].pack(coeffs.vector),
             matrix=dataclasses.replace(coeffs.matrix,
                                        stacked=self._packed_stack(coeffs),
-                                       decoded=coeffs.matrix.frame_weights()))
+                                       tiled=coeffs.matrix.frame_tiles(
+                                           coeffs.rows_per_vertex)))
 
     def _symmetric(self, coeffs):
         """Whether the matrix rows of ``coeffs`` are the upper triangles of symmetric
@@ -327,7 +311,7 @@ class CpcaGlossyKind(_Compressed, GlossyKind):
 
     def shade_diffuse(self, data: CpcaGlossy, n_vertices: int, light: np.ndarray,
                       albedo: np.ndarray, out: np.ndarray) -> int:
-        bad = _shade_rows(data.vector, self.channels, light, albedo, out)
+        bad = _shade_rows(data.vector, light, albedo, out)
         out[data.glossy_rows] = 0.0
         return bad
 

@@ -1,81 +1,213 @@
 """The per-vertex kernel of the compressed (CPCA) kinds (:mod:`prt.kinds.cpca`): each
-vertex's output from its cluster's per-frame products and its weights.
+output row's values from its cluster's per-frame products and its weights.
 
-Per vertex and output, the sum over its N weights is one contiguous dot product of
-length N (the weights (V, N) float32, decoded from float16 once per load by ``pack``;
-the products (K, E, N) float32), compiled with reassociation (:data:`prt._jit.pjit_reassoc`)
-so that it vectorises: N = 8 is one AVX2 register. This kernel has no second form to
-agree with bit for bit: its float32 rounding (about N 2^-24 relative to the terms) is
-four orders of magnitude below the compression error (~1e-3 relative). Decoding float16
-per weight per frame with float64 sums (the first version) measured 1.7x (1M vertices)
-to 3.3x (the bunny's 17.6k) slower, single-threaded and paired; a tiled variant (the
-innermost loop over vertices, gathering each one's products) 1.3x to 2x slower.
+Layout (:class:`Tiles`, made once per load by ``pack``): the rows (vertices, or glossy
+matrix rows) are taken in windows of :data:`WINDOW` consecutive rows; within a window they
+are sorted by cluster (stable) and each cluster's run is padded with zero weights to a
+multiple of :data:`TILE` rows, so that every tile of TILE rows belongs to one cluster.
+A tile stores its cluster, its rows' output indices (``dest``, -1 for padding) and its
+weights transposed, (N, TILE) float32 (float16 weights decoded once at load). A frame
+then broadcasts the tile's cluster products and does, per component n, one multiply-add
+per output over TILE contiguous lanes (TILE = 32 float32 is four AVX2 registers per
+output, kept in registers across n for the vector kinds' three outputs), and writes each
+row's outputs through ``dest``. The window keeps that scatter (and the albedo's gather)
+within 2^15 rows, in L2, whatever the vertex order.
+
+Variable rate (``prt compress --error``) runs each tile to its cluster's own rank n_k,
+so fewer stored weights are also less work.
+
+Measured against the previous layout (each vertex's N weights as one float32 dot product
+per output, its cluster's products gathered per vertex), single-threaded on the bunny's
+17.6k vertices at K = 64, N = 8: 6.7 to 3.1 ns per vertex. Its float32 rounding (about N
+2^-24 relative to the terms) is four orders of magnitude below the compression error
+(~1e-3 relative); the sums are reassociated (:data:`prt._jit.pjit_reassoc`) so that they
+vectorise, and have no second form to agree with bit for bit.
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import prange
 
-from prt._jit import pjit_reassoc
+from prt._jit import jit, pjit_reassoc
 
-#: Vertices per parallel task of :func:`combine`.
-_VERTS = 1024
+#: Rows per tile: the contiguous lanes of the multiply-adds. 32 measured 2.2x faster
+#: than 16 and 8 (float32: the accumulators of 16 spilled to memory) and equal to 64,
+#: whose per-cluster padding is twice as large.
+TILE = 32
 
-_INV_PI = np.float32(1.0 / math.pi)
+#: Consecutive rows sorted by cluster together: the reach of the output scatter (2^15
+#: vertices of float32 albedo and radiance: 768 KiB, within L2).
+WINDOW = 1 << 15
 
-#: ``scale`` of :func:`combine` when there is no albedo (the glossy transferred radiance).
-NO_SCALE = np.zeros((0, 3), np.float32)
+#: Tiles per parallel task of :func:`combine`.
+_TASK = 32
+
+
+
+@dataclass(frozen=True, eq=False)
+class Tiles:
+    """The weights of R rows in the kernel's layout (module docstring).
+
+    Attributes
+    ----------
+    cluster : (T,) int32, the cluster of each tile
+    dest : (T, TILE) int32, each lane's row in [0, R), -1 for padding (only after a
+        tile's rows)
+    weights : (T, N, TILE) float32, zero for padding
+    """
+
+    cluster: np.ndarray
+    dest: np.ndarray
+    weights: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes a frame reads: every tile's cluster, output indices and weights."""
+        return int(self.cluster.nbytes + self.dest.nbytes + self.weights.nbytes)
+
+
+def tiles(cluster: np.ndarray, weights: np.ndarray) -> Tiles:
+    """The :class:`Tiles` of rows with clusters ``cluster`` (R,) int and weights ``weights``
+    (R, N) float32 or float16 (decoded exactly to float32)."""
+    cluster = np.asarray(cluster, np.int64)
+    R, N = np.shape(weights)
+    window = np.arange(R) // WINDOW
+    key = window * (int(cluster.max()) + 1 if R else 1) + cluster  # (window, cluster)
+    order = np.argsort(key, kind="stable")
+    runs, first, counts = np.unique(key[order], return_index=True, return_counts=True)
+    n_tiles = -(-counts // TILE)
+    start = np.concatenate([[0], np.cumsum(n_tiles)[:-1]]) * TILE  # each run's first slot
+    run = np.repeat(np.arange(runs.size), counts)  # of each sorted row
+    slot = start[run] + np.arange(R) - first[run]
+    T = int(n_tiles.sum())
+    dest = np.full(T * TILE, -1, np.int32)
+    dest[slot] = order
+    W = np.zeros((T * TILE, N), np.float32)
+    W[slot] = weights[order]
+    per_run = cluster[order][first] if R else np.zeros(0, np.int64)
+    return Tiles(np.repeat(per_run, n_tiles).astype(np.int32), dest.reshape(T, TILE),
+                 np.ascontiguousarray(W.reshape(T, TILE, N).transpose(0, 2, 1)))
 
 
 def frame_products(P: np.ndarray, K: int, N: int) -> tuple[np.ndarray, np.ndarray]:
     """The kernel's layout of the per-frame products P (K (N + 1), E), each cluster's
-    mean's then its components': (P0 (K, E), PN (K, E, N)) float32."""
+    mean's then its components': (P0 (K, E), PN (K, N, E)) float32."""
     P = np.asarray(P).reshape(K, N + 1, -1)
     return (np.ascontiguousarray(P[:, 0], np.float32),
-            np.ascontiguousarray(P[:, 1:].transpose(0, 2, 1), np.float32))
+            np.ascontiguousarray(P[:, 1:], np.float32))
+
+
+@jit
+def vector_products(X: np.ndarray, L: np.ndarray, K: int, P0: np.ndarray,
+                    PN: np.ndarray) -> None:
+    """The vector kinds' per-frame products, divided by pi: with m = k (N + 1) + n,
+    P0[k, c] = y[m = k (N + 1), c] / pi and PN[k, n, c] = y[k (N + 1) + 1 + n, c] / pi,
+    y[m, c] = sum_i X[i, l, m] L[i, c] in float64 (i increasing), l = c for per-channel
+    rows (3 lanes), 0 for scalar ones (1 lane).
+
+    X (C, lanes, K (N + 1)) float64, the stacked means and components (:func:`stack`
+    of :mod:`prt.kinds.cpca`); L (C, 3) float64; P0 (K, 3), PN (K, N, 3) float32.
+    """
+    C, lanes, M = X.shape
+    N = M // K - 1
+    y = np.zeros((3, M))
+    for i in range(C):
+        for c in range(3):
+            w = L[i, c]
+            lane = c if lanes == 3 else 0
+            for m in range(M):  # contiguous, independent: vectorises without reassociation
+                y[c, m] += X[i, lane, m] * w
+    inv_pi = 1.0 / math.pi
+    for k in range(K):
+        for c in range(3):
+            P0[k, c] = y[c, k * (N + 1)] * inv_pi
+            for n in range(N):
+                PN[k, n, c] = y[c, k * (N + 1) + 1 + n] * inv_pi
 
 
 @pjit_reassoc
-def combine(cluster: np.ndarray, W: np.ndarray, P0: np.ndarray, PN: np.ndarray,
-            scale: np.ndarray, out: np.ndarray) -> int:
-    """out[v, e] = P0[k, e] + sum_n W[v, n] PN[k, e, n], k = cluster[v], in float32,
-    times scale[v, e] / pi when ``scale`` (V, E) float32 has rows (the albedo of the
-    vector kinds, E = 3).
+def shade3(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
+           P0: np.ndarray, PN: np.ndarray, albedo: np.ndarray, out: np.ndarray) -> int:
+    """out[v, c] = albedo[v, c] (P0[k, c] + sum_{n < ranks[k]} w[v, n] PN[k, n, c]): the
+    vector kinds' :func:`combine` (E = 3, per = 1) times the albedo, the products already
+    divided by pi (:func:`vector_products`), with its three outputs' accumulators (12
+    AVX2 registers) held across the components. albedo, out (V, 3) float32. Returns the
+    count of vertices with a non-finite result."""
+    T = W.shape[0]
+    n_tasks = (T + _TASK - 1) // _TASK
+    bad = np.zeros(n_tasks, np.int64)
+    for task in prange(n_tasks):
+        acc = np.empty((3, TILE), np.float32)
+        for t in range(task * _TASK, min(T, (task + 1) * _TASK)):
+            k = tc[t]
+            q0, q1, q2 = P0[k, 0], P0[k, 1], P0[k, 2]
+            for j in range(TILE):
+                acc[0, j] = q0
+                acc[1, j] = q1
+                acc[2, j] = q2
+            for n in range(ranks[k]):
+                p0, p1, p2 = PN[k, n, 0], PN[k, n, 1], PN[k, n, 2]
+                for j in range(TILE):
+                    w = W[t, n, j]
+                    acc[0, j] += w * p0
+                    acc[1, j] += w * p1
+                    acc[2, j] += w * p2
+            for j in range(TILE):
+                v = dest[t, j]
+                if v < 0:
+                    break  # padding, only after the tile's rows
+                r = acc[0, j] * albedo[v, 0]
+                g = acc[1, j] * albedo[v, 1]
+                b = acc[2, j] * albedo[v, 2]
+                out[v, 0], out[v, 1], out[v, 2] = r, g, b
+                # x * 0 is 0 for finite x and NaN for NaN and +-Inf (no nnan/ninf
+                # flags): one test for the three
+                if not math.isfinite(r * 0 + g * 0 + b * 0):
+                    bad[task] += 1
+    return bad.sum()
 
-    cluster (V,) int32; W (V, N) float32, C-contiguous; P0 (K, E), PN (K, E, N) float32
-    (:func:`frame_products`); out (V, E) float32. Returns the count of vertices with a
+
+@pjit_reassoc
+def combine(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
+            P0: np.ndarray, PN: np.ndarray, per: int, out: np.ndarray) -> int:
+    """y[r, e] = P0[k, e] + sum_{n < ranks[k]} w[r, n] PN[k, n, e], k the cluster of row r,
+    in float32, written to out[(r // per) E per + e per + r % per]: per = 1, out is (R, E);
+    per = 3, row r = 3 g + c is channel c of item g, out (R / 3, E, 3).
+
+    tc, dest, W: the fields of :class:`Tiles`; ranks (K,) int32; P0 (K, E), PN (K, N, E)
+    float32 (:func:`frame_products`); out flat float32. Returns the count of rows with a
     non-finite result.
     """
-    V, N, E = W.shape[0], W.shape[1], P0.shape[1]
-    n_blocks = (V + _VERTS - 1) // _VERTS
-    bad = np.zeros(n_blocks, np.int64)
-    for blk in prange(n_blocks):
-        for v in range(blk * _VERTS, min(V, (blk + 1) * _VERTS)):
-            k = cluster[v]
-            if E == 3 and scale.shape[0]:  # the vector kinds: the three dots in one loop
-                r, g, b = P0[k, 0], P0[k, 1], P0[k, 2]
-                for n in range(N):
-                    w = W[v, n]
-                    r += w * PN[k, 0, n]
-                    g += w * PN[k, 1, n]
-                    b += w * PN[k, 2, n]
-                r *= scale[v, 0] * _INV_PI
-                g *= scale[v, 1] * _INV_PI
-                b *= scale[v, 2] * _INV_PI
-                out[v, 0], out[v, 1], out[v, 2] = r, g, b
-                if not (math.isfinite(r) and math.isfinite(g) and math.isfinite(b)):
-                    bad[blk] += 1
-                continue
-            ok = True
+    T, E = W.shape[0], P0.shape[1]
+    step = 1 if per == 1 else 3
+    n_tasks = (T + _TASK - 1) // _TASK
+    bad = np.zeros(n_tasks, np.int64)
+    for task in prange(n_tasks):
+        acc = np.empty((E, TILE), np.float32)
+        for t in range(task * _TASK, min(T, (task + 1) * _TASK)):
+            k = tc[t]
             for e in range(E):
-                y = P0[k, e]
-                for n in range(N):
-                    y += W[v, n] * PN[k, e, n]
-                if scale.shape[0]:
-                    y *= scale[v, e] * _INV_PI
-                out[v, e] = y
-                ok = ok and math.isfinite(y)
-            if not ok:
-                bad[blk] += 1
+                p0 = P0[k, e]
+                for j in range(TILE):
+                    acc[e, j] = p0
+            for n in range(ranks[k]):
+                for e in range(E):
+                    p = PN[k, n, e]
+                    for j in range(TILE):
+                        acc[e, j] += W[t, n, j] * p
+            for j in range(TILE):
+                r = dest[t, j]
+                if r < 0:
+                    break  # padding, only after the tile's rows
+                # per is 1 or 3: constant divisors, no integer division in the loop
+                at = r * E if per == 1 else (r // 3) * E * 3 + r % 3
+                ok = True
+                for e in range(E):
+                    y = acc[e, j]
+                    out[at + e * step] = y
+                    ok = ok and math.isfinite(y)
+                if not ok:
+                    bad[task] += 1
     return bad.sum()

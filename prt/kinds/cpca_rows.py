@@ -13,7 +13,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prt.errors import PrtError
-from prt.kinds.cpca_kernel import NO_SCALE, combine, frame_products
+from prt.kinds.cpca_kernel import (
+    Tiles,
+    combine,
+    frame_products,
+    shade3,
+    tiles,
+    vector_products,
+)
 from prt.kinds.vector import CHANNEL
 
 __all__ = ["LAYOUT", "PREFIX", "READS", "CpcaRows", "names"]
@@ -72,9 +79,10 @@ class CpcaRows:
     #: the per-frame form of the means and components (:meth:`stack`), made once by the
     #: kind's ``pack``; None in the plain form (then made per call)
     stacked: np.ndarray | None = None
-    #: the weights as the kernel reads them, (V, N) float32 (decoded from float16 once),
-    #: made by ``pack``; None in the plain form (then made per call)
-    decoded: np.ndarray | None = None
+    #: the weights as the kernel reads them (:class:`prt.kinds.cpca_kernel.Tiles`:
+    #: sorted by cluster, float32, decoded from float16 once), made by ``pack``; None in
+    #: the plain form (then made per call)
+    tiled: Tiles | None = None
 
     def __post_init__(self) -> None:
         if self.ranks is None and np.ndim(self.bases) == 3:
@@ -213,25 +221,55 @@ class CpcaRows:
         return np.concatenate([self.means[:, None, :], self.bases], axis=1,
                               dtype=np.float32).reshape(K * (N + 1), D)
 
-    def frame_weights(self) -> np.ndarray:
-        """The weights as the kernel reads them (:attr:`decoded`, else made now)."""
-        if self.decoded is not None:
-            return self.decoded
-        return np.ascontiguousarray(self.weights, np.float32)
+    def frame_tiles(self, per: int = 1) -> Tiles:
+        """The weights as the kernel reads them (:attr:`tiled`, else made now). per = 3:
+        row r = 3 g + c is channel c of glossy vertex g, its own cluster's channel c
+        (``--share-channels``): the kernel's cluster 3 k + c."""
+        if self.tiled is not None:
+            return self.tiled
+        R = self.cluster.shape[0]
+        return tiles(per * self.cluster + np.arange(R, dtype=np.int32) % per, self.weights)
 
-    def combine(self, P: np.ndarray, out: np.ndarray, albedo: np.ndarray | None = None) -> int:
-        """out (V, E) float32: per vertex P_k,0 + sum_n w_v,n P_k,n from the products
-        P (K (N + 1), E) of the stacked rows (:meth:`stack`) with the lighting, times
-        albedo (V, 3) / pi when given (E = 3); float32 dot products
-        (:func:`prt.kinds.cpca_kernel.combine`). Returns the count of vertices with a
-        non-finite result."""
+    def vector_stack(self) -> NDArray[np.float64]:
+        """(C, lanes, K (N + 1)) float64: :meth:`stack` of vector rows (lanes 3 for
+        ``channel``, 1 for ``scalar``) as :func:`prt.kinds.cpca_kernel.vector_products`
+        reads it: per coefficient and lane, the K (N + 1) stacked rows contiguous."""
+        C = self.shape[1]
+        X = self.stack().astype(np.float64)
+        return np.ascontiguousarray(X.reshape(X.shape[0], C, -1).transpose(1, 2, 0))
+
+    def combine(self, P: np.ndarray, out: np.ndarray, per: int = 1) -> int:
+        """out (R, E) float32: per row P_k,0 + sum_n w_r,n P_k,n from the products
+        P (K (N + 1), E) of the stacked rows (:meth:`stack`) with the lighting, float32
+        sums (:func:`prt.kinds.cpca_kernel.combine`). per = 3 (a basis shared by the
+        channels, rows r = 3 g + c): P is (3 K (N + 1), E), cluster k's products with
+        channel c as cluster 3 k + c, and out (R / 3, E, 3). Returns the count of rows
+        with a non-finite result."""
         K, N = self.clusters, self.components
         if not out.shape[0]:
             return 0
-        # (E, N + 1, K): a few KiB, gathered per vertex by the kernel
-        scale = NO_SCALE if albedo is None else albedo
-        return int(combine(self.cluster, self.frame_weights(), *frame_products(P, K, N),
-                           scale, out))
+        t = self.frame_tiles(per)
+        flat = out.reshape(-1)
+        if not np.shares_memory(flat, out):
+            raise PrtError("CPCA combine needs a C-contiguous output")
+        return int(combine(t.cluster, t.dest, t.weights, np.repeat(self.ranks, per),
+                           *frame_products(P, per * K, N), per, flat))
+
+    def shade(self, light: np.ndarray, albedo: np.ndarray, out: np.ndarray) -> int:
+        """out (V, 3) float32 = albedo / pi times the transfer (vector rows) applied to
+        the lighting L (C, 3) float64: the K (N + 1) products
+        (:func:`prt.kinds.cpca_kernel.vector_products`, from :attr:`stacked` when packed),
+        then N multiply-adds per channel per vertex
+        (:func:`prt.kinds.cpca_kernel.shade3`). albedo (V, 3) float32, C-contiguous.
+        Returns the count of vertices with a non-finite result."""
+        K, N = self.clusters, self.components
+        if not out.shape[0]:
+            return 0
+        X = self.stacked if self.stacked is not None else self.vector_stack()
+        P0, PN = np.empty((K, 3), np.float32), np.empty((K, N, 3), np.float32)
+        vector_products(X, light, K, P0, PN)
+        t = self.frame_tiles()
+        return int(shade3(t.cluster, t.dest, t.weights, self.ranks, P0, PN, albedo, out))
 
 
 def names(prefix: str) -> tuple:
