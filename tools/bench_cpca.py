@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: (scene, label, (K, N[, "shared"]) grid); the quick run takes the first two of each grid
 #: and the variable-rate and shared entries: a float N is ``--error N`` (each cluster's
-#: relative RMS error); "shared" is ``--share-channels --float16-basis`` (glossy only).
+#: relative RMS error); "shared" is ``--share-channels --float16-basis`` (glossy only),
+#: "f16 basis" ``--float16-basis`` alone; both with float16 weights.
 CASES = (("bunny.toml", "bunny diffuse", ((64, 4), (64, 8), (128, 8), (256, 12), (64, 0.01))),
          ("armadillo.toml", "armadillo diffuse",
           ((64, 4), (64, 8), (128, 8), (256, 12), (64, 0.01))),
@@ -96,12 +97,19 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
             lambda: [shade(P, light, albedo, out) for _ in range(n)],
             lambda: [shade(pc, light, albedo, out) for _ in range(n)], repeat)
         bmed, med, runs = bmed / n, med / n, [r / n for r in runs]
+        one = _single_thread(lambda: paired(
+            lambda: [shade(P, light, albedo, out) for _ in range(n)],
+            lambda: [shade(pc, light, albedo, out) for _ in range(n)], repeat))
         rep.add("cpca", f"{name}: shade (one call; timed {n} in a row)", med * 1e3, "ms",
                 bmed * 1e3,
                 "uncompressed packed shade (paired)", med, None, runs,
-                higher_is_better=False, pair_ratio=ratio, pair_ratios=pr)
+                higher_is_better=False, pair_ratio=ratio, pair_ratios=pr,
+                one_thread_pair_ratio=one[4], one_thread_pair_ratios=one[5])
+        print(f"  {name} at mesh size, one thread: {one[1] / n * 1e6:.1f} us against "
+              f"{one[0] / n * 1e6:.1f} us, speed-up {one[4]:.2f}x "
+              f"(pairs {min(one[5]):.2f}-{max(one[5]):.2f})")
         big = _tiled_ratio(rep, name, repeat, P, c, light)
-        return ratio, big
+        return ratio, big, one[4]
     pk = P.kind
     LT, LT2 = pk.transferred(P.data, light), ck.transferred(c, light)
     bmed, med, _, runs, ratio, pr = paired(lambda: pk.transferred(P.data, light, LT),
@@ -116,6 +124,19 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
             "uncompressed frame (paired)", fm, None, fr, higher_is_better=False,
             pair_ratio=fratio, pair_ratios=fpr)
     return ratio, fratio
+
+
+def _single_thread(fn):
+    """fn() with numba's kernels on one thread: the kernels' own per-vertex cost, free of
+    the thread start-up and of the other processes that take the second core's slices."""
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return fn()
+    finally:
+        numba.set_num_threads(threads)
 
 
 def _calls(V, work=2_000_000):
@@ -209,9 +230,11 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
             t0 = time.perf_counter()
             rate = isinstance(N, float)
             c = compress(T, kind, K, None if rate else N, seed=0, weights=weights,
-                         error=N if rate else None, share_channels=bool(shared),
+                         error=N if rate else None,
+                         share_channels=shared == ["shared"],
                          basis="float16" if shared else "float32")
-            weights += ", shared f16 basis" if shared else ""
+            if shared:
+                weights += ", shared f16 basis" if shared[0] == "shared" else f", {shared[0]}"
             fit_s = time.perf_counter() - t0
             r = Renderer(cam, mesh.positions, mesh.faces, c, mesh.albedo, spp=2,
                          twins=mesh.twins, **extra)
@@ -248,7 +271,7 @@ def markdown(table, light_names):
     for (label, V, G, K, N, weights, plain, packed, ratio_mem, fit_s, errs, speed, cost,
          c) in table:
         sp = (f"M L {speed[0]:.2f}x, frame {speed[1]:.2f}x" if G else
-              f"{speed[0]:.2f}x; at 1M vertices {speed[1]:.2f}x")
+              f"{speed[0]:.2f}x (one thread {speed[2]:.2f}x); at 1M vertices {speed[1]:.2f}x")
         rel = getattr(c, "matrix", c).relative_error
         Ncell = f"E = {N:g}: {_ranks(c)}" if isinstance(N, float) else N
         lines.append(

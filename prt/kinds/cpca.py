@@ -11,20 +11,19 @@ Shading is linear in x, so a frame first applies the lighting L (C, 3) to each c
 mean and components, K (N + 1) products (dot products of length C per channel for vector
 transfer, matrix-vector products for a glossy matrix), and then each vertex needs only
 
-    y_v = P_k,0 + sum_n w_v,n P_k,n        (:func:`prt.kinds.cpca_kernel.combine`, N multiply-adds per
-                                           output)
+    y_v = P_k,0 + sum_n w_v,n P_k,n        (N multiply-adds per output)
 
-for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y) or 3C (glossy:
-the transferred radiance, fed to the per-pixel path, :mod:`prt.render.glossy`). The
-per-cluster products are float64 (vector) or float32 (glossy, the glossy kernel's), the
-per-vertex sums float32 dot products over the weights decoded to float32 at load
-(:mod:`prt.kinds.cpca_kernel`). A
-compressed glossy transfer (:class:`CpcaGlossy`) compresses the vector part of every
-vertex and the matrices of the glossy vertices separately. The packed form
-(``pack``, once per load) is the plain one with the stacked means and components in the
-layout of the per-frame products (float64 rows for vector transfer, the glossy kernel's
-transposed float32 matrices, :func:`prt.kinds.glossy.packed_matrices`) and the weights
-decoded to float32.
+for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y,
+:func:`prt.kinds.cpca_kernel.shade3`) or 3C (glossy: the transferred radiance, fed to
+the per-pixel path, :mod:`prt.render.glossy`; :func:`prt.kinds.cpca_kernel.combine`). The
+per-cluster products are float64 sums (vector, rounded to float32) or float32 (glossy, the
+glossy kernel's), the per-vertex sums float32 over the weights in cluster-sorted tiles
+(:class:`prt.kinds.cpca_kernel.Tiles`). A compressed glossy transfer
+(:class:`CpcaGlossy`) compresses the vector part of every vertex and the matrices of the
+glossy vertices separately. The packed form (``pack``, once per load) is the plain one
+with the stacked means and components in the layout of the per-frame products
+(:meth:`CpcaRows.vector_stack` for vector transfer, the glossy kernel's transposed float32
+matrices, :func:`prt.kinds.glossy.packed_matrices`) and the weights in tiles.
 """
 
 from __future__ import annotations

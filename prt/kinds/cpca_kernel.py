@@ -162,9 +162,7 @@ def shade3(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
                 g = acc[1, j] * albedo[v, 1]
                 b = acc[2, j] * albedo[v, 2]
                 out[v, 0], out[v, 1], out[v, 2] = r, g, b
-                # x * 0 is 0 for finite x and NaN for NaN and +-Inf (no nnan/ninf
-                # flags): one test for the three
-                if not math.isfinite(r * 0 + g * 0 + b * 0):
+                if not (math.isfinite(r) and math.isfinite(g) and math.isfinite(b)):
                     bad[task] += 1
     return bad.sum()
 
