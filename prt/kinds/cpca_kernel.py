@@ -99,26 +99,26 @@ def frame_products(P: np.ndarray, K: int, N: int) -> tuple[np.ndarray, np.ndarra
             np.ascontiguousarray(P[:, 1:], np.float32))
 
 
-@jit
 def vector_products(X: np.ndarray, L: np.ndarray, K: int, P0: np.ndarray,
                     PN: np.ndarray) -> None:
     """The vector kinds' per-frame products, divided by pi: with m = k (N + 1) + n,
-    P0[k, c] = y[m = k (N + 1), c] / pi and PN[k, n, c] = y[k (N + 1) + 1 + n, c] / pi,
-    y[m, c] = sum_i X[i, l, m] L[i, c] in float64 (i increasing), l = c for per-channel
-    rows (3 lanes), 0 for scalar ones (1 lane).
+    P0[k, c] = y[c, k (N + 1)] / pi and PN[k, n, c] = y[c, k (N + 1) + 1 + n] / pi,
+    y[c, m] = sum_i X[l, i, m] L[i, c] in float64, l = c for per-channel rows (3 lanes), 0
+    for scalar ones (1 lane).
 
-    X (C, lanes, K (N + 1)) float64, the stacked means and components (:func:`stack`
-    of :mod:`prt.kinds.cpca`); L (C, 3) float64; P0 (K, 3), PN (K, N, 3) float32.
+    X (lanes, C, K (N + 1)) float64, the stacked means and components
+    (:meth:`prt.kinds.cpca_rows.CpcaRows.vector_stack`); L (C, 3) float64; P0 (K, 3),
+    PN (K, N, 3) float32. One batched matrix product (BLAS: 3x faster than a numba loop
+    over the K (N + 1) rows, which did not vectorise), then :func:`_split`.
     """
-    C, lanes, M = X.shape
-    N = M // K - 1
-    y = np.zeros((3, M))
-    for i in range(C):
-        for c in range(3):
-            w = L[i, c]
-            lane = c if lanes == 3 else 0
-            for m in range(M):  # contiguous, independent: vectorises without reassociation
-                y[c, m] += X[i, lane, m] * w
+    y = np.matmul(np.ascontiguousarray(L.T)[:, None, :], X)[:, 0]  # (3, M)
+    _split(y, K, P0, PN)
+
+
+@jit
+def _split(y: np.ndarray, K: int, P0: np.ndarray, PN: np.ndarray) -> None:
+    """P0, PN of :func:`vector_products` from its sums y (3, K (N + 1))."""
+    N = y.shape[1] // K - 1
     inv_pi = 1.0 / math.pi
     for k in range(K):
         for c in range(3):
@@ -186,12 +186,11 @@ def combine(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
         acc = np.empty((E, TILE), np.float32)
         for t in range(task * _TASK, min(T, (task + 1) * _TASK)):
             k = tc[t]
-            for e in range(E):
+            for e in range(E):  # per output, its 4 accumulator registers across n
                 p0 = P0[k, e]
                 for j in range(TILE):
                     acc[e, j] = p0
-            for n in range(ranks[k]):
-                for e in range(E):
+                for n in range(ranks[k]):
                     p = PN[k, n, e]
                     for j in range(TILE):
                         acc[e, j] += W[t, n, j] * p

@@ -231,12 +231,12 @@ class CpcaRows:
         return tiles(per * self.cluster + np.arange(R, dtype=np.int32) % per, self.weights)
 
     def vector_stack(self) -> NDArray[np.float64]:
-        """(C, lanes, K (N + 1)) float64: :meth:`stack` of vector rows (lanes 3 for
+        """(lanes, C, K (N + 1)) float64: :meth:`stack` of vector rows (lanes 3 for
         ``channel``, 1 for ``scalar``) as :func:`prt.kinds.cpca_kernel.vector_products`
-        reads it: per coefficient and lane, the K (N + 1) stacked rows contiguous."""
+        reads it: per lane a (C, K (N + 1)) matrix."""
         C = self.shape[1]
         X = self.stack().astype(np.float64)
-        return np.ascontiguousarray(X.reshape(X.shape[0], C, -1).transpose(1, 2, 0))
+        return np.ascontiguousarray(X.reshape(X.shape[0], C, -1).transpose(2, 1, 0))
 
     def combine(self, P: np.ndarray, out: np.ndarray, per: int = 1) -> int:
         """out (R, E) float32: per row P_k,0 + sum_n w_r,n P_k,n from the products

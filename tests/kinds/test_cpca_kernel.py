@@ -67,14 +67,16 @@ def test_kernels_equal_numpy_over_many_tasks_and_windows(rng):
     np.testing.assert_allclose(out3, want[:R3].reshape(-1, 3, E).transpose(0, 2, 1),
                                rtol=1e-5, atol=1e-5)
     # the vector kinds: albedo times the products of the lighting over pi
-    C, lanes = 4, 3
-    X = rng.normal(size=(C, lanes, K * (N + 1)))
+    C = 4
     L = rng.normal(size=(C, 3))
     Q0, QN = np.empty((K, 3), np.float32), np.empty((K, N, 3), np.float32)
-    vector_products(X, L, K, Q0, QN)
-    y = np.einsum("icm,ic->mc", X, L).reshape(K, N + 1, 3) / np.pi
-    np.testing.assert_allclose(Q0, y[:, 0], rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(QN, y[:, 1:], rtol=1e-6, atol=1e-7)
+    for lanes in (1, 3):  # scalar rows (one lane for the three channels), per-channel
+        X = rng.normal(size=(lanes, C, K * (N + 1)))
+        vector_products(X, L, K, Q0, QN)
+        y = np.einsum("cim,ic->mc", np.broadcast_to(X, (3,) + X.shape[1:]), L)
+        y = y.reshape(K, N + 1, 3) / np.pi
+        np.testing.assert_allclose(Q0, y[:, 0], rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(QN, y[:, 1:], rtol=1e-6, atol=1e-7)
     albedo = rng.random((R, 3)).astype(np.float32)
     rad = np.empty((R, 3), np.float32)
     assert shade3(t.cluster, t.dest, t.weights, ranks, Q0, QN, albedo, rad) == 0
