@@ -21,11 +21,19 @@ ROOT = Path(__file__).resolve().parents[1]
 #: and the variable-rate and shared entries: a float N is ``--error N`` (each cluster's
 #: relative RMS error); "shared" is ``--share-channels --float16-basis`` (glossy only),
 #: "f16 basis" ``--float16-basis`` alone; both with float16 weights.
-CASES = (("bunny.toml", "bunny diffuse", ((64, 4), (64, 8), (128, 8), (256, 12), (64, 0.01))),
+CASES = (("bunny.toml", "bunny diffuse",
+          ((64, 8), (128, 8), (128, 8, "f16 basis"), (64, 8, "f16 basis"),
+           (128, 6, "f16 basis"), (64, 0.005))),
          ("armadillo.toml", "armadillo diffuse",
-          ((64, 4), (64, 8), (128, 8), (256, 12), (64, 0.01))),
-         ("bunny_glossy.toml", "bunny glossy", ((32, 4), (64, 8), (128, 8), (64, 16),
-                                                (64, 8, "shared"), (128, 8, "shared"))))
+          ((64, 8), (128, 8), (256, 8, "f16 basis"), (256, 12, "f16 basis"),
+           (128, 12, "f16 basis"))),
+         ("bunny_glossy.toml", "bunny glossy",
+          ((64, 8), (32, 4), (128, 8, "shared"), (128, 10, "shared"), (160, 8, "shared"))))
+
+#: The refit/assign rounds of a glossy fit (``--max-iterations``): a fit of the 1875- or
+#: 625-float matrix rows to convergence takes 5 to 20 minutes on the shared machine; the
+#: error never rises from round to round, so a capped fit is only less tight.
+GLOSSY_ITERATIONS = 25
 
 #: A rotation of each map the scene does not use (Euler degrees, X then Y then Z).
 ROTATION = (30.0, 110.0, 0.0)
@@ -108,8 +116,8 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
         print(f"  {name} at mesh size, one thread: {one[1] / n * 1e6:.1f} us against "
               f"{one[0] / n * 1e6:.1f} us, speed-up {one[4]:.2f}x "
               f"(pairs {min(one[5]):.2f}-{max(one[5]):.2f})")
-        big = _tiled_ratio(rep, name, repeat, P, c, light)
-        return ratio, big, one[4]
+        big, big_cpu, bound = _tiled_ratio(rep, name, repeat, P, c, light)
+        return ratio, big, one[4], big_cpu, bound
     pk = P.kind
     LT, LT2 = pk.transferred(P.data, light), ck.transferred(c, light)
     bmed, med, _, runs, ratio, pr = paired(lambda: pk.transferred(P.data, light, LT),
@@ -193,7 +201,7 @@ def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
           f"plain {moved['plain'] / len(T):.0f}, compressed {moved['cpca'] / len(T):.0f}; "
           f"each kernel at {bound['plain']:.0f}% / {bound['cpca']:.0f}% of its memory bound; "
           f"speed-up {ratio:.2f}x wall, {cpu[4]:.2f}x CPU seconds")
-    return ratio
+    return ratio, cpu[4], bound
 
 
 def _case(rep, scene, label, grid, quick, repeat, size, table):
@@ -223,7 +231,7 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
     for K, N, *shared in [g for i, g in enumerate(grid)
                           if not quick or i < 2 or isinstance(g[1], float) or len(g) > 2]:
         for weights in ("float32", "float16"):
-            if weights == "float16" and (K, N) != grid[1] and not shared:
+            if weights == "float16" and (K, N) != grid[min(1, len(grid) - 1)] and not shared:
                 continue  # float16 weights at one (K, N) per case, and when shared
             if shared and weights == "float32":
                 continue
@@ -232,7 +240,8 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
             c = compress(T, kind, K, None if rate else N, seed=0, weights=weights,
                          error=N if rate else None,
                          share_channels=shared == ["shared"],
-                         basis="float16" if shared else "float32")
+                         basis="float16" if shared else "float32",
+                         **({"max_iterations": GLOSSY_ITERATIONS} if G else {}))
             if shared:
                 weights += ", shared f16 basis" if shared[0] == "shared" else f", {shared[0]}"
             fit_s = time.perf_counter() - t0
@@ -271,7 +280,9 @@ def markdown(table, light_names):
     for (label, V, G, K, N, weights, plain, packed, ratio_mem, fit_s, errs, speed, cost,
          c) in table:
         sp = (f"M L {speed[0]:.2f}x, frame {speed[1]:.2f}x" if G else
-              f"{speed[0]:.2f}x (one thread {speed[2]:.2f}x); at 1M vertices {speed[1]:.2f}x")
+              f"{speed[0]:.2f}x (one thread {speed[2]:.2f}x); at 1M vertices "
+              f"{speed[1]:.2f}x ({speed[3]:.2f}x CPU s; {speed[4]['plain']:.0f}% / "
+              f"{speed[4]['cpca']:.0f}% of the memory bound)")
         rel = getattr(c, "matrix", c).relative_error
         Ncell = f"E = {N:g}: {_ranks(c)}" if isinstance(N, float) else N
         lines.append(
