@@ -87,12 +87,15 @@ def _combine_channels(rows, products, out):
     basis shared by the channels) and the products (K (N + 1), C, 3) of their stacked
     means and components with all three channels of the lighting: row (g, c) needs only
     channel c of its cluster's products, so the kernel sees 3 K clusters of C outputs,
-    (k, c) = 3 k + c, and writes row (g, c) to out[g, :, c]. Returns the count of
-    non-finite rows."""
+    (k, c) = 3 k + c. Returns the count of non-finite rows."""
     K, N = rows.clusters, rows.components
     C = products.shape[1]
     P = products.reshape(K, N + 1, C, 3).transpose(0, 3, 1, 2).reshape(3 * K * (N + 1), C)
-    return rows.combine(P, out, per=3)
+    cluster = 3 * rows.cluster + np.tile(np.arange(3, dtype=np.int32), rows.cluster.size // 3)
+    by_channel = np.empty((rows.cluster.size, C), np.float32)
+    bad = rows.combine(P, by_channel, cluster, 3 * K)
+    out[...] = by_channel.reshape(-1, 3, C).transpose(0, 2, 1)
+    return bad
 
 
 def _shade_rows(rows, light, albedo, out):
@@ -269,8 +272,7 @@ class CpcaGlossyKind(_Compressed, GlossyKind):
             coeffs, vector=CPCA_KINDS[self.vector_kind.name].pack(coeffs.vector),
             matrix=dataclasses.replace(coeffs.matrix,
                                        stacked=self._packed_stack(coeffs),
-                                       tiled=coeffs.matrix.frame_tiles(
-                                           coeffs.rows_per_vertex)))
+                                       decoded=coeffs.matrix.frame_weights()))
 
     def _symmetric(self, coeffs):
         """Whether the matrix rows of ``coeffs`` are the upper triangles of symmetric

@@ -41,8 +41,11 @@ TILE = 32
 #: vertices of float32 albedo and radiance: 768 KiB, within L2).
 WINDOW = 1 << 15
 
-#: Tiles per parallel task of :func:`combine`.
+#: Tiles per parallel task of :func:`shade3`.
 _TASK = 32
+
+#: Rows per parallel task of :func:`combine`.
+_ROWS_PER_TASK = 1024
 
 
 
@@ -89,14 +92,6 @@ def tiles(cluster: np.ndarray, weights: np.ndarray) -> Tiles:
     per_run = cluster[order][first] if R else np.zeros(0, np.int64)
     return Tiles(np.repeat(per_run, n_tiles).astype(np.int32), dest.reshape(T, TILE),
                  np.ascontiguousarray(W.reshape(T, TILE, N).transpose(0, 2, 1)))
-
-
-def frame_products(P: np.ndarray, K: int, N: int) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel's layout of the per-frame products P (K (N + 1), E), each cluster's
-    mean's then its components': (P0 (K, E), PN (K, N, E)) float32."""
-    P = np.asarray(P).reshape(K, N + 1, -1)
-    return (np.ascontiguousarray(P[:, 0], np.float32),
-            np.ascontiguousarray(P[:, 1:], np.float32))
 
 
 def vector_products(X: np.ndarray, L: np.ndarray, K: int, P0: np.ndarray,
@@ -167,44 +162,49 @@ def shade3(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
     return bad.sum()
 
 
-@pjit_reassoc
-def combine(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
-            P0: np.ndarray, PN: np.ndarray, per: int, out: np.ndarray) -> int:
-    """y[r, e] = P0[k, e] + sum_{n < ranks[k]} w[r, n] PN[k, n, e], k the cluster of row r,
-    in float32, written to out[(r // per) E per + e per + r % per]: per = 1, out is (R, E);
-    per = 3, row r = 3 g + c is channel c of item g, out (R / 3, E, 3).
+@jit
+def finite(x: float) -> bool:
+    """math.isfinite(x), compiled without fastmath: inside a reassociating kernel the
+    test of a reassociated sum was folded away (NaN and Inf weights went uncounted)."""
+    return math.isfinite(x)
 
-    tc, dest, W: the fields of :class:`Tiles`; ranks (K,) int32; P0 (K, E), PN (K, N, E)
-    float32 (:func:`frame_products`); out flat float32. Returns the count of rows with a
-    non-finite result.
+
+def frame_products(P: np.ndarray, K: int, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """The glossy kernel's layout of the per-frame products P (K (N + 1), E), each
+    cluster's mean's then its components': (P0 (K, E), PN (K, E, N)) float32."""
+    P = np.asarray(P).reshape(K, N + 1, -1)
+    return (np.ascontiguousarray(P[:, 0], np.float32),
+            np.ascontiguousarray(P[:, 1:].transpose(0, 2, 1), np.float32))
+
+
+@pjit_reassoc
+def combine(cluster: np.ndarray, W: np.ndarray, P0: np.ndarray, PN: np.ndarray,
+            out: np.ndarray) -> int:
+    """out[r, e] = P0[k, e] + sum_n W[r, n] PN[k, e, n], k = cluster[r], in float32: the
+    glossy transferred radiance (E = 3C outputs per row, or C per channel row).
+
+    Rows in file order, each output one contiguous float32 dot product of length N over
+    the row's weights (vectorised by reassociation). For E = 75 this measured 1.7x faster
+    (one thread, same run) than the vector kinds' tiles (:func:`shade3`'s layout), whose
+    scattered writes of E values per row outweigh the broadcast products here.
+
+    cluster (R,) int32; W (R, N) float32, C-contiguous (decoded from float16 once by
+    ``pack``); P0 (K, E), PN (K, E, N) float32 (:func:`frame_products`); out (R, E)
+    float32. Returns the count of rows with a non-finite result.
     """
-    T, E = W.shape[0], P0.shape[1]
-    step = 1 if per == 1 else 3
-    n_tasks = (T + _TASK - 1) // _TASK
-    bad = np.zeros(n_tasks, np.int64)
-    for task in prange(n_tasks):
-        acc = np.empty((E, TILE), np.float32)
-        for t in range(task * _TASK, min(T, (task + 1) * _TASK)):
-            k = tc[t]
-            for e in range(E):  # per output, its 4 accumulator registers across n
-                p0 = P0[k, e]
-                for j in range(TILE):
-                    acc[e, j] = p0
-                for n in range(ranks[k]):
-                    p = PN[k, n, e]
-                    for j in range(TILE):
-                        acc[e, j] += W[t, n, j] * p
-            for j in range(TILE):
-                r = dest[t, j]
-                if r < 0:
-                    break  # padding, only after the tile's rows
-                # per is 1 or 3: constant divisors, no integer division in the loop
-                at = r * E if per == 1 else (r // 3) * E * 3 + r % 3
-                ok = True
-                for e in range(E):
-                    y = acc[e, j]
-                    out[at + e * step] = y
-                    ok = ok and math.isfinite(y)
-                if not ok:
-                    bad[task] += 1
+    R, N, E = W.shape[0], W.shape[1], P0.shape[1]
+    n_blocks = (R + _ROWS_PER_TASK - 1) // _ROWS_PER_TASK
+    bad = np.zeros(n_blocks, np.int64)
+    for blk in prange(n_blocks):
+        for r in range(blk * _ROWS_PER_TASK, min(R, (blk + 1) * _ROWS_PER_TASK)):
+            k = cluster[r]
+            ok = True
+            for e in range(E):
+                y = P0[k, e]
+                for n in range(N):
+                    y += W[r, n] * PN[k, e, n]
+                out[r, e] = y
+                ok = ok and finite(y)
+            if not ok:
+                bad[blk] += 1
     return bad.sum()

@@ -79,10 +79,13 @@ class CpcaRows:
     #: the per-frame form of the means and components (:meth:`stack`), made once by the
     #: kind's ``pack``; None in the plain form (then made per call)
     stacked: np.ndarray | None = None
-    #: the weights as the kernel reads them (:class:`prt.kinds.cpca_kernel.Tiles`:
-    #: sorted by cluster, float32, decoded from float16 once), made by ``pack``; None in
-    #: the plain form (then made per call)
+    #: the weights as the vector kinds' kernel reads them
+    #: (:class:`prt.kinds.cpca_kernel.Tiles`: sorted by cluster, float32, decoded from
+    #: float16 once), made by ``pack``; None in the plain form (then made per call)
     tiled: Tiles | None = None
+    #: the weights as the glossy kernel reads them, (R, N) float32 (decoded from float16
+    #: once), made by ``pack``; None in the plain form (then made per call)
+    decoded: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.ranks is None and np.ndim(self.bases) == 3:
@@ -221,15 +224,6 @@ class CpcaRows:
         return np.concatenate([self.means[:, None, :], self.bases], axis=1,
                               dtype=np.float32).reshape(K * (N + 1), D)
 
-    def frame_tiles(self, per: int = 1) -> Tiles:
-        """The weights as the kernel reads them (:attr:`tiled`, else made now). per = 3:
-        row r = 3 g + c is channel c of glossy vertex g, its own cluster's channel c
-        (``--share-channels``): the kernel's cluster 3 k + c."""
-        if self.tiled is not None:
-            return self.tiled
-        R = self.cluster.shape[0]
-        return tiles(per * self.cluster + np.arange(R, dtype=np.int32) % per, self.weights)
-
     def vector_stack(self) -> NDArray[np.float64]:
         """(lanes, C, K (N + 1)) float64: :meth:`stack` of vector rows (lanes 3 for
         ``channel``, 1 for ``scalar``) as :func:`prt.kinds.cpca_kernel.vector_products`
@@ -238,22 +232,29 @@ class CpcaRows:
         X = self.stack().astype(np.float64)
         return np.ascontiguousarray(X.reshape(X.shape[0], C, -1).transpose(2, 1, 0))
 
-    def combine(self, P: np.ndarray, out: np.ndarray, per: int = 1) -> int:
+    def frame_tiles(self) -> Tiles:
+        """The weights as :meth:`shade` reads them (:attr:`tiled`, else made now)."""
+        return self.tiled if self.tiled is not None else tiles(self.cluster, self.weights)
+
+    def frame_weights(self) -> np.ndarray:
+        """The weights as :meth:`combine` reads them (:attr:`decoded`, else made now)."""
+        if self.decoded is not None:
+            return self.decoded
+        return np.ascontiguousarray(self.weights, np.float32)
+
+    def combine(self, P: np.ndarray, out: np.ndarray, cluster: np.ndarray | None = None,
+                K: int | None = None) -> int:
         """out (R, E) float32: per row P_k,0 + sum_n w_r,n P_k,n from the products
         P (K (N + 1), E) of the stacked rows (:meth:`stack`) with the lighting, float32
-        sums (:func:`prt.kinds.cpca_kernel.combine`). per = 3 (a basis shared by the
-        channels, rows r = 3 g + c): P is (3 K (N + 1), E), cluster k's products with
-        channel c as cluster 3 k + c, and out (R / 3, E, 3). Returns the count of rows
-        with a non-finite result."""
-        K, N = self.clusters, self.components
+        dot products (:func:`prt.kinds.cpca_kernel.combine`); ``cluster`` and K override
+        the rows' own (the per-channel clusters of ``--share-channels``). Returns the
+        count of rows with a non-finite result."""
+        K = self.clusters if K is None else K
         if not out.shape[0]:
             return 0
-        t = self.frame_tiles(per)
-        flat = out.reshape(-1)
-        if not np.shares_memory(flat, out):
-            raise PrtError("CPCA combine needs a C-contiguous output")
-        return int(combine(t.cluster, t.dest, t.weights, np.repeat(self.ranks, per),
-                           *frame_products(P, per * K, N), per, flat))
+        return int(combine(self.cluster if cluster is None else cluster,
+                           self.frame_weights(),
+                           *frame_products(P, K, self.components), out))
 
     def shade(self, light: np.ndarray, albedo: np.ndarray, out: np.ndarray) -> int:
         """out (V, 3) float32 = albedo / pi times the transfer (vector rows) applied to

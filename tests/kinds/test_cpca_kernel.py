@@ -46,26 +46,22 @@ def test_tiles_hold_every_row_once_in_one_cluster_per_tile(R, rng):
 
 
 def test_kernels_equal_numpy_over_many_tasks_and_windows(rng):
-    """Vector kinds' shade3 and glossy combine (per = 1 and 3), with variable ranks,
-    against numpy; R spans several windows and hundreds of parallel tasks."""
+    """The vector kinds' shade3 over tiles (variable ranks) and the glossy combine over
+    rows in file order, against numpy; R spans several windows and many parallel tasks."""
     R, K, N, E = 2 * WINDOW + 123, 7, 6, 5
     cluster, W = _rows(rng, R, K, N)
     ranks = rng.integers(0, N + 1, K).astype(np.int32)
     W[np.arange(N)[None, :] >= ranks[cluster][:, None]] = 0.0  # a variable-rate file's zeros
     t = tiles(cluster, W)
     P = rng.normal(size=(K * (N + 1), E))
-    P0, PN = frame_products(P, K, N)
-    want = P0[cluster].astype(np.float64) + np.einsum("rn,rne->re", W, PN[cluster])
+    P0, PN = frame_products(P, K, N)  # (K, E), (K, E, N)
+    want = P0[cluster].astype(np.float64) + np.einsum("rn,ren->re", W, PN[cluster])
     out = np.empty((R, E), np.float32)
-    assert combine(t.cluster, t.dest, t.weights, ranks, P0, PN, 1, out.reshape(-1)) == 0
+    assert combine(cluster, W, P0, PN, out) == 0
     np.testing.assert_allclose(out, want, rtol=1e-5, atol=1e-5)
-    # per = 3: row 3 g + c is channel c of item g, written to out[g, :, c]
-    R3 = R - R % 3
-    t3 = tiles(cluster[:R3], W[:R3])
-    out3 = np.empty((R3 // 3, E, 3), np.float32)
-    combine(t3.cluster, t3.dest, t3.weights, ranks, P0, PN, 3, out3.reshape(-1))
-    np.testing.assert_allclose(out3, want[:R3].reshape(-1, 3, E).transpose(0, 2, 1),
-                               rtol=1e-5, atol=1e-5)
+    W2 = W.copy()
+    W2[[3, 60000], 0] = [np.nan, np.inf]
+    assert combine(cluster, W2, P0, PN, out) == 2
     # the vector kinds: albedo times the products of the lighting over pi
     C = 4
     L = rng.normal(size=(C, 3))
