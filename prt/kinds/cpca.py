@@ -17,13 +17,14 @@ for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y,
 :func:`prt.kinds.cpca_kernel.shade3`) or 3C (glossy: the transferred radiance, fed to
 the per-pixel path, :mod:`prt.render.glossy`; :func:`prt.kinds.cpca_kernel.combine`). The
 per-cluster products are float64 sums (vector, rounded to float32) or float32 (glossy, the
-glossy kernel's), the per-vertex sums float32 over the weights in cluster-sorted tiles
-(:class:`prt.kinds.cpca_kernel.Tiles`). A compressed glossy transfer
+glossy kernel's), the per-vertex sums float32 over the weights, in cluster-sorted tiles
+(:class:`prt.kinds.cpca_kernel.Tiles`) for the vector kinds. A compressed glossy transfer
 (:class:`CpcaGlossy`) compresses the vector part of every vertex and the matrices of the
 glossy vertices separately. The packed form (``pack``, once per load) is the plain one
 with the stacked means and components in the layout of the per-frame products
 (:meth:`CpcaRows.vector_stack` for vector transfer, the glossy kernel's transposed float32
-matrices, :func:`prt.kinds.glossy.packed_matrices`) and the weights in tiles.
+matrices, :func:`prt.kinds.glossy.packed_matrices`) and the weights in the kernels'
+forms (tiles for vector rows, float32 rows for matrices).
 """
 
 from __future__ import annotations

@@ -1,27 +1,30 @@
-"""The per-vertex kernel of the compressed (CPCA) kinds (:mod:`prt.kinds.cpca`): each
+"""The per-vertex kernels of the compressed (CPCA) kinds (:mod:`prt.kinds.cpca`): each
 output row's values from its cluster's per-frame products and its weights.
 
-Layout (:class:`Tiles`, made once per load by ``pack``): the rows (vertices, or glossy
-matrix rows) are taken in windows of :data:`WINDOW` consecutive rows; within a window they
-are sorted by cluster (stable) and each cluster's run is padded with zero weights to a
-multiple of :data:`TILE` rows, so that every tile of TILE rows belongs to one cluster.
-A tile stores its cluster, its rows' output indices (``dest``, -1 for padding) and its
-weights transposed, (N, TILE) float32 (float16 weights decoded once at load). A frame
-then broadcasts the tile's cluster products and does, per component n, one multiply-add
-per output over TILE contiguous lanes (TILE = 32 float32 is four AVX2 registers per
-output, kept in registers across n for the vector kinds' three outputs), and writes each
-row's outputs through ``dest``. The window keeps that scatter (and the albedo's gather)
-within 2^15 rows, in L2, whatever the vertex order.
+The vector kinds (:func:`shade3`) read the weights in :class:`Tiles` (made once per load
+by ``pack``; never stored, so files are unchanged): the vertices are taken in windows of
+:data:`WINDOW` consecutive rows; within a window they are sorted by cluster (stable) and
+each cluster's run is padded with zero weights to a multiple of :data:`TILE` rows, so
+that every tile of TILE rows belongs to one cluster. A tile stores its cluster, its rows'
+output indices (``dest``, -1 for padding) and its weights transposed, (N, TILE) float32
+(float16 weights decoded once at load). A frame then broadcasts the tile's cluster
+products and does, per component n, one multiply-add per output over TILE contiguous
+lanes (TILE = 32 float32 is four AVX2 registers per output, kept in registers across n
+for the vector kinds' three outputs), and writes each row's outputs through ``dest``. The
+window keeps that scatter (and the albedo's gather) within 2^15 rows, in L2, whatever the
+vertex order.
 
 Variable rate (``prt compress --error``) runs each tile to its cluster's own rank n_k,
 so fewer stored weights are also less work.
 
-Measured against the previous layout (each vertex's N weights as one float32 dot product
-per output, its cluster's products gathered per vertex), single-threaded on the bunny's
-17.6k vertices at K = 64, N = 8: 6.7 to 3.1 ns per vertex. Its float32 rounding (about N
-2^-24 relative to the terms) is four orders of magnitude below the compression error
-(~1e-3 relative); the sums are reassociated (:data:`prt._jit.pjit_reassoc`) so that they
-vectorise, and have no second form to agree with bit for bit.
+The glossy transferred radiance (:func:`combine`, 3C outputs per row) keeps the rows in
+file order: each output one float32 dot product of length N, which measured 1.7x faster
+there than the tiles (whose scattered writes of 3C values per row outweigh the broadcast
+products). Against the uncompressed kernels: README, *Compressed transfer*. The float32
+rounding (about N 2^-24 relative to the terms) is four orders of magnitude below the
+compression error (~1e-3 relative); the sums are reassociated
+(:data:`prt._jit.pjit_reassoc`) so that they vectorise, and have no second form to agree
+with bit for bit.
 """
 
 import math
@@ -32,9 +35,9 @@ from numba import prange
 
 from prt._jit import jit, pjit_reassoc
 
-#: Rows per tile: the contiguous lanes of the multiply-adds. 32 measured 2.2x faster
-#: than 16 and 8 (float32: the accumulators of 16 spilled to memory) and equal to 64,
-#: whose per-cluster padding is twice as large.
+#: Rows per tile: the contiguous lanes of the multiply-adds (four AVX2 registers of
+#: float32 per output). In development 16 and 8 let the compiler spill the accumulators
+#: to memory; 64 doubles the per-cluster padding.
 TILE = 32
 
 #: Consecutive rows sorted by cluster together: the reach of the output scatter (2^15
