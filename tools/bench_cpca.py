@@ -26,7 +26,7 @@ CASES = (("bunny.toml", "bunny diffuse",
            (128, 6, "f16 basis"), (64, 0.005))),
          ("armadillo.toml", "armadillo diffuse",
           ((64, 8), (128, 8), (256, 8, "f16 basis"), (256, 12, "f16 basis"),
-           (128, 12, "f16 basis"))),
+           (128, 12, "f16 basis"), (96, 0.012, "f16 basis"), (128, 0.012, "f16 basis"))),
          ("bunny_glossy.toml", "bunny glossy",
           ((64, 8), (32, 4), (128, 8, "shared"), (128, 10, "shared"), (160, 8, "shared"))))
 
