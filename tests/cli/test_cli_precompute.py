@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 import trimesh
-from support import interrupt_after
+from support import ctrl_c_able, interrupt_after
 
 from prt.cli import main
 from prt.cli.precompute import checkpoint_folder
@@ -207,7 +207,7 @@ def test_real_interruption_then_resume(tmp_path, sig):
     scene_file.write_text(SCENE.replace("samples = 16", "samples = 2048"))
     out = tmp_path / "t.npz"
     cmd = [sys.executable, "-m", "prt", "precompute", str(scene_file), "-o", str(out), "-q"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, preexec_fn=ctrl_c_able)
     deadline = time.time() + 120
     while len(list(checkpoint_folder(out).glob("chunk_*.npz"))) < 2:
         assert proc.poll() is None and time.time() < deadline, "finished too soon"

@@ -8,21 +8,21 @@ imports this package as ``support``::
     from support.reference_tracer import ReferenceTracer
 
 Modules: ``sphere`` (directions, quadrature, quaternions), ``scenes`` (meshes and scene
-meshes), ``paths`` (repository folders), ``interrupt`` (Ctrl-C from a progress
-callback), ``chisquare`` (goodness of fit of sampled directions, needs scipy),
-``reference_tracer`` (an independent path tracer), ``sh_oracle`` (an independent real-SH
-formula), ``golden`` (the image-regression cases, also used by tools/update_goldens.py),
-``js`` (node against the pinned npm packages in ``tests/js``) and ``cpca`` (transfer
-and checks shared by the CPCA kind tests).
+meshes), ``paths`` (repository folders), ``interrupt`` (Ctrl-C from a progress callback,
+and a child process that Ctrl-C reaches), ``chisquare`` (goodness of fit of sampled
+directions, needs scipy), ``reference_tracer`` (an independent path tracer),
+``sh_oracle`` (an independent real-SH formula), ``golden`` (the image-regression cases,
+also used by tools/update_goldens.py), ``js`` (node against the pinned npm packages in
+``tests/js``) and ``cpca`` (transfer and checks shared by the CPCA kind tests).
 A test module never imports another test module: what two of them need goes here.
 """
 
-from support.interrupt import interrupt_after
+from support.interrupt import ctrl_c_able, interrupt_after
 from support.paths import DATA, ENVMAPS, GRACE, ROOT, SCENES, TESTS
 from support.scenes import integrating_sphere, scene_mesh, sphere_on_ground, unit_sphere, unshadowed
 from support.sphere import QuadricSky, gauss_sphere, poly_sky, project, quat_angle, random_dirs, random_quat
 
 __all__ = ["DATA", "QuadricSky", "ENVMAPS", "GRACE", "ROOT", "SCENES", "TESTS", "gauss_sphere",
-           "integrating_sphere", "interrupt_after", "poly_sky", "project", "quat_angle",
+           "integrating_sphere", "ctrl_c_able", "interrupt_after", "poly_sky", "project", "quat_angle",
            "random_dirs",
            "random_quat", "scene_mesh", "sphere_on_ground", "unit_sphere", "unshadowed"]

@@ -13,3 +13,14 @@ def interrupt_after(n):
             raise KeyboardInterrupt
 
     return progress
+
+
+def ctrl_c_able():
+    """``preexec_fn`` for a :class:`subprocess.Popen` that a test will send SIGINT: the
+    child gets SIGINT's default action back. A shell without job control starts
+    background commands with SIGINT ignored (POSIX), the child inherits that, and Python
+    then installs no KeyboardInterrupt handler: a suite run as ``make test &`` would see
+    the child ignore the test's Ctrl-C."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+from support import ctrl_c_able
 from support.browser import Served
 
 from prt.cli import main
@@ -95,7 +96,7 @@ def test_ctrl_c_stops_cleanly(scene):
     proc = subprocess.Popen(
         [sys.executable, "-m", "prt", "view", str(scene / "scene.toml"), "-t",
          str(scene / "t.npz"), "--port", "0", "--timeout", "120"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=ctrl_c_able)
     try:
         line = proc.stdout.readline()
         assert line.startswith("prt view: http://127.0.0.1:"), line
