@@ -51,6 +51,22 @@ def files(scene):
     return server.page_files(cliview.page_data(args).all_files())
 
 
+def frames(browser, files, *rotations):
+    """Serve ``files``, open the page and capture its canvas as it opens and then at
+    each light rotation (unit quaternions, in turn): (the images, the page's errors)."""
+    served = Served(files)
+    try:
+        pg, errors = open_page(browser, served.url)
+        images = [canvas(pg)]
+        for q in rotations:
+            pg.evaluate(f"window.prt.setLightRotation({list(map(float, q))})")
+            images.append(canvas(pg))
+        pg.close()
+    finally:
+        served.close()
+    return images, errors
+
+
 @pytest.fixture(scope="module")
 def page(browser, files):
     served = Served(files)
@@ -136,16 +152,8 @@ def test_glossy_transfer_shaded_per_pixel(browser, scene, tmp_path, transfer):
                                       str(scene / transfer)])
     info = cliview.page_data(args).info["transfers"][0]
     assert (info["glossy"]["cpca"] is not None) == (transfer == "gc.npz")
-    served = Served(server.page_files(cliview.page_data(args).all_files()))
-    try:
-        pg, errors = open_page(browser, served.url)
-        img = canvas(pg)
-        q = rotation.quat_normalize([0.9, 0.1, 0.4, -0.2])
-        pg.evaluate(f"window.prt.setLightRotation({q.tolist()})")
-        turned = canvas(pg)
-        pg.close()
-    finally:
-        served.close()
+    q = rotation.quat_normalize([0.9, 0.1, 0.4, -0.2])
+    (img, turned), errors = frames(browser, server.page_files(cliview.page_data(args).all_files()), q)
     assert errors == []
     out = tmp_path / "g.png"
     for picture, extra in ((img, []), (turned, ["--rotate", "quat:" + ",".join(
@@ -295,16 +303,8 @@ def test_cube_map_background_and_lighting_match_prt_render(browser, scene, tmp_p
     page_data = cliview.page_data(args)
     assert page_data.info["maps"][0]["layout"] == "cube"
     assert page_data.info["cube_frames"] == cube.FRAMES.ravel().tolist()
-    served = Served(server.page_files(page_data.all_files()))
     q = rotation.quat_normalize([0.4, 0.5, -0.6, 0.3])  # shows other faces and edges
-    try:
-        pg, errors = open_page(browser, served.url)
-        img = canvas(pg)
-        pg.evaluate(f"window.prt.setLightRotation({q.tolist()})")
-        turned = canvas(pg)
-        pg.close()
-    finally:
-        served.close()
+    (img, turned), errors = frames(browser, server.page_files(page_data.all_files()), q)
     assert errors == []
     cubemap = ["--envmap", str(tmp_path / "cube.exr")]
     ref, mask = render(scene, tmp_path, *cubemap)
@@ -330,13 +330,7 @@ def test_antialiasing_is_prt_renders_default_spp_on_every_pixel(page, browser, s
     at_edges = relative_rmse(img, ref, edges)
     args = build_parser().parse_args(["view", str(scene / "scene.toml"), "-t",
                                       str(scene / "t.npz"), "--spp", "1"])
-    served = Served(server.page_files(cliview.page_data(args).all_files()))
-    try:
-        pg, errors = open_page(browser, served.url)
-        aliased = canvas(pg)
-        pg.close()
-    finally:
-        served.close()
+    (aliased,), errors = frames(browser, server.page_files(cliview.page_data(args).all_files()))
     assert errors == []
     print("one sample per pixel against prt render's default:")
     aliased_edges = relative_rmse(aliased, ref, edges)
