@@ -76,7 +76,8 @@ class CpcaRows:
     energy: float
     #: None (fixed rate) is made into the full array by __post_init__
     ranks: np.ndarray = None  # type: ignore[assignment]
-    #: the per-frame form of the means and components (:meth:`stack`), made once by the
+    #: the per-frame form of the means and components (:meth:`vector_stack` for vector
+    #: rows, the glossy kind's form of :meth:`stack` for matrix rows), made once by the
     #: kind's ``pack``; None in the plain form (then made per call)
     stacked: np.ndarray | None = None
     #: the weights as the vector kinds' kernel reads them
