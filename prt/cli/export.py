@@ -11,6 +11,7 @@ tone map, no sRGB) -> :mod:`prt.io.gltf`.
 import argparse
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -243,7 +244,10 @@ def run(args: argparse.Namespace) -> int:
     if view_dependent:
         log.warning("%s holds glossy transfer: COLOR_0 is its view-independent diffuse "
                     "reflection (the highlights depend on the viewer)", args.transfer)
-    attributes, sh = _sh(data, view_dependent) if args.sh else ({}, None)
+    attributes: dict[str, Any] = {}
+    sh = None
+    if args.sh:
+        attributes, sh = _sh(data, view_dependent)
     attributes = {"_PRT_RADIANCE": radiance, **attributes}
     gltf.write(out, data.positions, data.normals, data.faces, colors, attributes,
                _extras(args, data, record, sh, view_dependent, clipped),

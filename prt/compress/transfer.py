@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -171,7 +171,8 @@ def compress(coeffs: Any, kind: str, clusters: int, components: int | None, seed
         else:  # no glossy vertex: nothing to fit
             mat = _empty_rows(kind, C * C * (1 if M.ndim == 3 else 3), components or 0, weights, basis)
         vec = _rows(source.vector, source_vector_name(kind), clusters,
-                    None if error is not None else min(components, source.vector[0].size),
+                    None if error is not None else min(cast(int, components),
+                                                       source.vector[0].size),
                     seed, weights, progress, error, basis, **rounds)
         out = CpcaGlossy(kind, vec, mat, source.rows, source.normals, source.specular,
                          source.exponent)

@@ -172,7 +172,8 @@ def project_cube(pixels: ArrayLike, order: int) -> np.ndarray:
         X = np.matmul(_segment_weights(c, e, order).transpose(0, 2, 1), D)
         acc += B.reshape(-1, C).T @ X.reshape(-1, nf * K)
     acc = acc.reshape(C, nf, K)
-    edge = sum(_to_world(acc[:, k], R) for k, (R, _) in enumerate(frames))
+    edge: np.ndarray = sum((_to_world(acc[:, k], R) for k, (R, _) in enumerate(frames)),
+                           np.zeros(()))
     for l in range(1, order):
         out[l * l:(l + 1) ** 2] = -edge[l * l:(l + 1) ** 2] / (l * (l + 1))
     return out
