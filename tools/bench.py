@@ -352,6 +352,32 @@ def bench_rays(rep, quick, repeat):
                     len(o) / med, "rays/s", len(o) / base, "embreex (paired, CPU time)", med,
                     first, runs, pair_ratio=ratio, pair_ratios=pr, rays=len(o),
                     rays_per_vertex=S)
+    # The packet width: each width Embree offers against the one widths() picks for this
+    # CPU (its widest native packet), per query, on the same rays, in CPU time
+    chosen = embree.widths()
+    adapter = scenes["packet"]._paths  # the packet path behind the adapter
+
+    def at_width(K, query, o, d):
+        adapter._widths = (K, K)
+        try:
+            return _query(scenes["packet"], query, o, d)
+        finally:
+            adapter._widths = chosen
+
+    for S in (64, 256, 4096):
+        o, d = rays[S]
+        for qi, query in enumerate(("OCCLUDED", "INTERSECT")):
+            for K in embree.PACKET_WIDTHS:
+                if K == chosen[qi]:
+                    continue
+                base, med, first, runs, ratio, pr = paired(
+                    lambda q=query, o=o, d=d, c=chosen[qi]: at_width(c, q, o, d),
+                    lambda K=K, q=query, o=o, d=d: at_width(K, q, o, d), repeat,
+                    clock=time.process_time)
+                rep.add("rays", f"packet {query} {K} rays per packet, {S} rays/vertex, per "
+                        f"CPU second", len(o) / med, "rays/s", len(o) / base,
+                        f"{chosen[qi]} per packet, widths()' choice (paired, CPU time)", med,
+                        first, runs, pair_ratio=ratio, pair_ratios=pr, rays_per_vertex=S)
     # Where the time goes and which order packs best: the packet fill alone (no Embree
     # call) against the whole OCCLUDED call, and packets across 16 neighbouring vertices
     # (rays sorted by direction cell) against the precompute's per-vertex cast order
@@ -388,11 +414,13 @@ def bench_rays(rep, quick, repeat):
     pool = ThreadPoolExecutor(threads)
     built = {q: embree.Scene(v32, f32, quality=q) for q in (0, 1, 2)}
 
+    K = embree.widths()[0]
+
     def trace(q, o, d):
         out = np.empty(len(o), bool)
         step = -(-len(o) // (4 * threads))
         list(pool.map(lambda s: embree.occluded_kernel(
-            built[q].handle, o[s:s + step], d[s:s + step], none, out[s:s + step]),
+            built[q].handle, o[s:s + step], d[s:s + step], none, out[s:s + step], K),
             range(0, len(o), step)))
 
     med_build, _, _ = timed(lambda: embree.Scene(v32, f32, quality=1), repeat)

@@ -22,8 +22,7 @@ from prt.geometry import embree
 
 
 @jit
-def _fill_kernel(o, d, tfar):
-    K = embree.WIDTH
+def _fill_kernel(o, d, tfar, K):
     buf, valid = embree._workspace(K)
     embree._packet_init(K, buf, valid)
     acc = 0.0
@@ -36,7 +35,7 @@ def _fill_kernel(o, d, tfar):
 def fill_only(o: np.ndarray, d: np.ndarray) -> float:
     """Load rays (o, d (N, 3) float32) into OCCLUDED packets as the kernel does, with no
     Embree call."""
-    return _fill_kernel(o, d, np.empty(0, np.float32))
+    return _fill_kernel(o, d, np.empty(0, np.float32), embree.widths()[0])
 
 
 def across_vertices(d: np.ndarray, samples: int, group: int = 16,

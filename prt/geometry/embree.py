@@ -1,9 +1,9 @@
 """The ctypes binding of Embree 4's packet interface: the library the embreex wheel ships.
 
 embreex casts one ray per ``rtcOccluded1`` / ``rtcIntersect1`` call from a Cython loop;
-this module hands Embree packets (``rtcOccluded16``, :data:`WIDTH` rays;
-``rtcIntersect8``, :data:`INTERSECT_WIDTH` rays) from numba kernels that hold no GIL,
-so every thread of a query runs Embree on its own core. Rays are packed in the order
+this module hands Embree packets (``rtcOccluded4/8/16``, ``rtcIntersect4/8/16``, of the
+widths :func:`widths` picks for this CPU) from numba kernels that hold no GIL, so every
+thread of a query runs Embree on its own core. Rays are packed in the order
 given: callers put rays of one origin and similar direction next to each other (the
 precompute casts each vertex's rays along a curve, :func:`prt.transfer.sampler.cast_order`)
 and Embree traverses each packet as a bundle.
@@ -44,17 +44,18 @@ from numba import types
 from prt._jit import jit
 from prt.errors import PrtError
 
-#: Rays per OCCLUDED packet (``rtcOccluded16``, Embree's widest) and per INTERSECT packet
-#: (``rtcIntersect8``): the fastest of 4 / 8 / 16 for each query on the bunny (closest
-#: hits diverge sooner than any-hit rays, and the narrower packet wins there).
-WIDTH = 16
-INTERSECT_WIDTH = 8
+#: The packet widths Embree has functions for (``rtcOccluded4/8/16``, ``rtcIntersect4/8/16``).
+PACKET_WIDTHS = (4, 8, 16)
+#: The widest INTERSECT packet :func:`widths` picks: closest hits diverge sooner than
+#: any-hit rays, and on a CPU with 16-wide SIMD (AVX-512) 8 was the faster (bunny).
+MAX_INTERSECT_WIDTH = 8
 #: Oldest Embree 4 minor release whose ray structures match the layout above.
 MIN_MINOR = 3
 _INVALID_ID = 0xFFFFFFFF
 
 # enum values of rtcore_device.h, rtcore_common.h, rtcore_geometry.h, rtcore_buffer.h
 _PROPERTY_VERSION = 0
+_PROPERTY_NATIVE_RAY = {4: 32, 8: 33, 16: 34}  # RTC_DEVICE_PROPERTY_NATIVE_RAYK_SUPPORTED
 _GEOMETRY_TYPE_TRIANGLE = 0
 _BUFFER_TYPE_INDEX = 0
 _BUFFER_TYPE_VERTEX = 1
@@ -98,14 +99,17 @@ _SIGNATURES = {  # name: (restype, argtypes)
     "rtcCommitGeometry": (None, [_vp]),
     "rtcAttachGeometry": (_u32, [_vp, _vp]),
     "rtcReleaseGeometry": (None, [_vp]),
-    "rtcOccluded16": (None, [_vp, _vp, _vp, _vp]),
-    "rtcIntersect8": (None, [_vp, _vp, _vp, _vp]),
+    **{f"rtc{q}{k}": (None, [_vp, _vp, _vp, _vp])
+       for q in ("Occluded", "Intersect") for k in PACKET_WIDTHS},
 }
 #: The packet functions as the kernels see them: (valid, scene, rays, arguments = NULL).
-_occluded16 = types.ExternalFunction(
-    "rtcOccluded16", types.void(types.voidptr, types.voidptr, types.voidptr, types.voidptr))
-_intersect8 = types.ExternalFunction(
-    "rtcIntersect8", types.void(types.voidptr, types.voidptr, types.voidptr, types.voidptr))
+_PACKET_SIG = types.void(types.voidptr, types.voidptr, types.voidptr, types.voidptr)
+_occluded4 = types.ExternalFunction("rtcOccluded4", _PACKET_SIG)
+_occluded8 = types.ExternalFunction("rtcOccluded8", _PACKET_SIG)
+_occluded16 = types.ExternalFunction("rtcOccluded16", _PACKET_SIG)
+_intersect4 = types.ExternalFunction("rtcIntersect4", _PACKET_SIG)
+_intersect8 = types.ExternalFunction("rtcIntersect8", _PACKET_SIG)
+_intersect16 = types.ExternalFunction("rtcIntersect16", _PACKET_SIG)
 
 _LOCK = threading.Lock()
 _STATE: dict[str, Any] = {}  # "lib": the CDLL; "device": (pid, handle); "version": int
@@ -158,9 +162,36 @@ def library() -> ctypes.CDLL:
         _STATE["version"] = version
         import llvmlite.binding as llvm
 
-        for name in ("rtcOccluded16", "rtcIntersect8"):
-            llvm.add_symbol(name, ctypes.cast(getattr(lib, name), _vp).value)
+        for name in _SIGNATURES:
+            if name.startswith(("rtcOccluded", "rtcIntersect")):
+                llvm.add_symbol(name, ctypes.cast(getattr(lib, name), _vp).value)
+        dev = _device_locked()
+        native = [k for k in PACKET_WIDTHS
+                  if lib.rtcGetDeviceProperty(dev, _PROPERTY_NATIVE_RAY[k]) == 1]
+        _STATE["native"] = max(native, default=PACKET_WIDTHS[0])
         return lib
+
+
+def native_width() -> int:
+    """Embree's widest native ray packet on this CPU (4, 8 or 16:
+    ``RTC_DEVICE_PROPERTY_NATIVE_RAY{4,8,16}_SUPPORTED``), which tells the SIMD width
+    its kernels run at: 8 with AVX2, 16 with AVX-512. Embree's closest-hit barycentrics
+    and distances differ in their last bits between the two (its triangle tests run at
+    the SIMD width), so results that depend on them bit for bit (the stored transfer
+    digests) are per native width."""
+    library()
+    return int(_STATE["native"])
+
+
+def widths() -> tuple[int, int]:
+    """(OCCLUDED, INTERSECT) rays per packet on this CPU: Embree's widest native packet
+    (``RTC_DEVICE_PROPERTY_NATIVE_RAY{4,8,16}_SUPPORTED``: 8 with AVX2, 16 with
+    AVX-512), INTERSECT at most :data:`MAX_INTERSECT_WIDTH`. A packet wider than the
+    CPU's SIMD is split by Embree into narrower ones: on this project's AVX2 machines
+    ``rtcOccluded16`` traced 0.57-0.73x as many rays per second as ``rtcOccluded8``
+    (tools/bench.py, stage ``rays``)."""
+    native = native_width()
+    return native, min(native, MAX_INTERSECT_WIDTH)
 
 
 def version() -> str:
@@ -307,26 +338,47 @@ def _workspace(K):
 
 
 @jit
-def occluded_kernel(scene: int, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, out: np.ndarray) -> None:
+def _call(intersect, K, valid, scene, buf):
+    """``rtcIntersectK`` (``intersect``) or ``rtcOccludedK`` on the packet ``buf``, K in
+    :data:`PACKET_WIDTHS` (one branch per packet: a few cycles against Embree's ~1 us)."""
+    v, b = valid.ctypes, buf.ctypes
+    if intersect:
+        if K == 16:
+            _intersect16(v, scene, b, 0)
+        elif K == 8:
+            _intersect8(v, scene, b, 0)
+        else:
+            _intersect4(v, scene, b, 0)
+    elif K == 16:
+        _occluded16(v, scene, b, 0)
+    elif K == 8:
+        _occluded8(v, scene, b, 0)
+    else:
+        _occluded4(v, scene, b, 0)
+
+
+@jit
+def occluded_kernel(scene: int, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, out: np.ndarray,
+                    K: int) -> None:
     """out[r] = True where ray r (o, d (N, 3) float32, tfar (N,) float32 or empty for
-    unbounded) hits a triangle of ``scene`` (RTCScene pointer) with 0 <= t < tfar."""
-    K = WIDTH
+    unbounded) hits a triangle of ``scene`` (RTCScene pointer) with 0 <= t < tfar, in
+    packets of K rays (K in :data:`PACKET_WIDTHS`; :func:`widths`)."""
     n = o.shape[0]
     buf, valid = _workspace(K)
     _packet_init(K, buf, valid)
     for s in range(0, n, K):
         _packet(K, s, o, d, tfar, buf, valid)
-        _occluded16(valid.ctypes, scene, buf.ctypes, 0)
+        _call(False, K, valid, scene, buf)
         for k in range(min(K, n - s)):
             out[s + k] = buf[8 * K + k] == -np.inf
 
 
 @jit
 def intersect_kernel(scene: int, o: np.ndarray, d: np.ndarray, prim: np.ndarray, u: np.ndarray, v: np.ndarray,
-                     t: np.ndarray) -> None:
+                     t: np.ndarray, K: int) -> None:
     """Closest hit (t >= 0) of each ray (o, d (N, 3) float32) against ``scene``: prim
-    (N,) int32 (-1 for a miss), u, v, t (N,) float32 (0, 0, inf at a miss)."""
-    K = INTERSECT_WIDTH
+    (N,) int32 (-1 for a miss), u, v, t (N,) float32 (0, 0, inf at a miss), in packets
+    of K rays (K in :data:`PACKET_WIDTHS`; :func:`widths`)."""
     n = o.shape[0]
     buf, valid = _workspace(K)
     w = buf.view(np.uint32)
@@ -338,7 +390,7 @@ def intersect_kernel(scene: int, o: np.ndarray, d: np.ndarray, prim: np.ndarray,
             w[17 * K + k] = _INVALID_ID  # primID
             w[18 * K + k] = _INVALID_ID  # geomID
             w[19 * K + k] = _INVALID_ID  # instID[0]
-        _intersect8(valid.ctypes, scene, buf.ctypes, 0)
+        _call(True, K, valid, scene, buf)
         for k in range(min(K, n - s)):
             r = s + k
             if w[18 * K + k] == _INVALID_ID:

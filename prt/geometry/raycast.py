@@ -5,8 +5,10 @@ Embree works in float32; this module is the only place that casts to it and, wit
 Embree. Two paths answer the same queries, chosen by the environment variable
 ``PRT_RAYS`` (or the ``path`` argument):
 
-* ``packet`` (default): Embree's packet interface (``rtcOccluded16``, ``rtcIntersect8``)
-  called from a numba kernel that holds no GIL (:mod:`prt.geometry.embree`);
+* ``packet`` (default): Embree's packet interface (``rtcOccludedK``, ``rtcIntersectK``
+  at the widths :func:`prt.geometry.embree.widths` picks for the CPU: 8 with AVX2, 16
+  for OCCLUDED with AVX-512) called from a numba kernel that holds no GIL
+  (:mod:`prt.geometry.embree`);
 * ``embreex``: embreex's ``run``, one ``rtcOccluded1`` / ``rtcIntersect1`` per ray in
   a Cython loop (also GIL-free); kept as the reference and the fallback.
 
@@ -96,13 +98,15 @@ class _PacketPath:
 
         self._embree = embree
         self._scene = embree.Scene(vertices, faces)
+        self._widths = embree.widths()
 
     def occluded(self, o, d, dists, out):
         tfar = np.empty(0, np.float32) if dists is None else dists
-        self._embree.occluded_kernel(self._scene.handle, o, d, tfar, out)
+        self._embree.occluded_kernel(self._scene.handle, o, d, tfar, out, self._widths[0])
 
     def intersect(self, o, d, prim, u, v, t):
-        self._embree.intersect_kernel(self._scene.handle, o, d, prim, u, v, t)
+        self._embree.intersect_kernel(self._scene.handle, o, d, prim, u, v, t,
+                                      self._widths[1])
 
 
 class _EmbreexPath:

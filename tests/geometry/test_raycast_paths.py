@@ -118,6 +118,35 @@ def test_paths_agree(scenes, rng, kind):
     assert np.array_equal(hs.prim, hp.prim) and np.array_equal(hs.t, hp.t)
 
 
+@pytest.mark.parametrize("K", embree.PACKET_WIDTHS)
+def test_every_packet_width_answers_as_embreex(scenes, rng, K, monkeypatch):
+    """The packet path at each width Embree offers (whichever widths() picks for this
+    CPU): the same occlusion booleans as embreex, and the same hits, on random rays
+    (some sharing an origin, as a vertex's do) and adversarial ones, with tails."""
+    v, f, packet, emb = scenes
+    monkeypatch.setattr(packet._paths, "_widths", (K, K))
+    ar, ad = _adversarial(v, f, rng)
+    o = np.vstack([np.repeat(rng.uniform(-3, 3, (40, 3)), 64, axis=0), ar])[:-3]
+    d = np.vstack([rng.normal(size=(40 * 64, 3)), ad])[:-3]
+    tfar = rng.uniform(0, 4, len(o))
+    occ = packet.occluded(o, d)
+    assert np.array_equal(occ, emb.occluded(o, d)) and 0.05 < occ.mean() < 0.95
+    assert np.array_equal(packet.occluded(o, d, tfar=tfar), emb.occluded(o, d, tfar=tfar))
+    _assert_same(v, f, packet.intersect(o, d), emb.intersect(o, d), d, o)
+
+
+def test_widths_are_native_packets():
+    """widths() takes Embree's widest native packet for OCCLUDED (4, 8 or 16), and at
+    most MAX_INTERSECT_WIDTH for INTERSECT."""
+    occ, isect = embree.widths()
+    lib = embree.library()
+    dev = embree._device_locked()
+    native = [k for k in embree.PACKET_WIDTHS
+              if lib.rtcGetDeviceProperty(dev, embree._PROPERTY_NATIVE_RAY[k]) == 1]
+    assert native and occ == max(native) in embree.PACKET_WIDTHS
+    assert isect == min(occ, embree.MAX_INTERSECT_WIDTH)
+
+
 def test_packet_tails_and_lanes(scenes, rng):
     """Every ray count around the packet widths gives the answers of one-ray calls."""
     _, _, packet, emb = scenes
@@ -135,9 +164,9 @@ def test_packet_state_does_not_leak_between_packets(scenes, rng):
     hit / miss (and short / unbounded tfar) from packet to packet, lane by lane; one call
     over all of them must equal each ray cast alone and embreex, bit for bit."""
     v, f, packet, emb = scenes
-    K = max(embree.WIDTH, embree.INTERSECT_WIDTH)
+    K = max(embree.widths())
     n = 8 * K + 5  # full packets of both widths and a partial one
-    hit = (np.arange(n) // embree.INTERSECT_WIDTH + np.arange(n)) % 2 == 0
+    hit = (np.arange(n) // embree.widths()[1] + np.arange(n)) % 2 == 0
     target = v[f[rng.integers(0, len(f), n)]].mean(axis=1)  # face centroids
     o = np.where(hit[:, None], np.array([0.05, -0.1, 6.0]), np.array([0.0, 0.0, 9.0]))
     d = np.where(hit[:, None], target - o, rng.normal(size=(n, 3)) * [1, 1, 0] + [0, 0, 1])
