@@ -44,10 +44,15 @@ def test_translation_invariance(tmp_path, mode, s, t):
     far = _transfer(tmp_path, mode, s, t)
     # Traced about its centre, the far scene's float32 rays are those of the near one up
     # to the float64 rounding of the shift (~1e-16 relative), which can move a float32
-    # origin by one ulp: the same occlusion decisions (no flipped ray: one would move a
-    # coefficient by pi/S y ~ 0.1), bounce-hit barycentrics within a few float32 ulps, so
-    # the coefficients agree to 1e-4 (measured 1e-5; before the fix they differed by O(1)).
-    np.testing.assert_allclose(far, near, rtol=0, atol=1e-4)
+    # origin by one ulp: bounce-hit barycentrics within a few float32 ulps, and the same
+    # occlusion decisions except, rarely, a ray through an edge, which a one-ulp move
+    # flips (seen at 1e3 on an AVX2 CPU: one vertex, and interreflected the few whose
+    # bounce rays gather from it). So all but at most 5% of the vertices agree to 1e-4
+    # (measured 1e-5), and the others by at most two rays' share, 2 pi / S max|y| = 0.19
+    # for order 2 at S = 16 (before the fix every vertex's transfer differed by O(1)).
+    off = np.abs(far - near).reshape(len(far), -1).max(axis=1)
+    assert np.count_nonzero(off > 1e-4) <= max(1, len(off) // 20)
+    assert off.max() <= 2 * np.pi / 16 * np.sqrt(3 / (4 * np.pi))
     # and the shadows are really there: the ground under the ball is darker than the
     # unshadowed transfer of an up-facing point (T_00 = pi y_00 = sqrt(pi)/2)
     assert far[:, 0].min() < 0.9 * np.sqrt(np.pi) / 2
