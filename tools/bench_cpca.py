@@ -26,7 +26,8 @@ CASES = (("bunny.toml", "bunny diffuse",
            (128, 6, "f16 basis"), (64, 0.005))),
          ("armadillo.toml", "armadillo diffuse",
           ((64, 8), (128, 8), (256, 8, "f16 basis"), (256, 12, "f16 basis"),
-           (128, 12, "f16 basis"), (96, 0.012, "f16 basis"), (128, 0.012, "f16 basis"))),
+           (128, 12, "f16 basis"), (128, 11, "f16 basis"), (96, 0.012, "f16 basis"),
+           (128, 0.012, "f16 basis"))),
          ("bunny_glossy.toml", "bunny glossy",
           ((64, 8), (32, 4), (128, 8, "shared"), (128, 10, "shared"), (160, 8, "shared"))))
 
@@ -75,8 +76,10 @@ def _cost(c, kind, V, C, G):
     # the diffuse kinds also read the albedo and write the radiance: 24 B per vertex
     return {"bytes_plain": (C * C * kind.channels if G else D) * 4 + (0 if G else 24),
             "macs_plain": plain,
-            # 4: each row's output index (int32) in the cluster-sorted tiles
-            "bytes_cpca": per * (4 + N * wbytes) + per_cluster + (0 if G else 24),
+            # glossy: each row's cluster (int32); a diffuse frame reads the tiles in
+            # slot order (a cluster per 32 rows, no output index)
+            "bytes_cpca": per * ((4 if G else 0) + N * wbytes) + per_cluster
+                          + (0 if G else 24),
             "macs_cpca": N * outputs + K * (N + 1) * (3 * C * C if G else D) / n}
 
 
@@ -88,8 +91,13 @@ def _ranks(c):
 
 
 def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
-    """The paired timings of compressed ``c`` against packed ``P``: (shade or
-    transferred-radiance ratio, whole-frame ratio or None)."""
+    """The paired timings of compressed ``c`` against packed ``P``: a dict of ratios
+    (uncompressed time / compressed time). Diffuse: the ``shade`` call in the order a
+    frame shades (``slots=True``: the tiles' slot order, as a Renderer does) and in
+    vertex order, each with numba's threads and with one, at mesh size and at 1M
+    vertices (keys ``frame``, ``frame_one``, ``vertex``, ``vertex_one``, ``big``,
+    ``big_cpu``, ``big_vertex``, ``bound``). Glossy: the transferred-radiance stage and
+    the whole frame (``ML``, ``frame``)."""
     from bench import paired
 
     from prt.kinds import registry
@@ -100,24 +108,31 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
     pc = prepare(c, c.kind)  # the compressed kind's PackedTransfer, as P is the plain one's
     if not P.kind.per_pixel:
         out = np.empty((len(albedo), 3), np.float32)
+        albedo_s, out_s = _slot_arrays(pc, albedo)
         n = _calls(len(albedo))
-        bmed, med, _, runs, ratio, pr = paired(
-            lambda: [shade(P, light, albedo, out) for _ in range(n)],
-            lambda: [shade(pc, light, albedo, out) for _ in range(n)], repeat)
-        bmed, med, runs = bmed / n, med / n, [r / n for r in runs]
-        one = _single_thread(lambda: paired(
-            lambda: [shade(P, light, albedo, out) for _ in range(n)],
-            lambda: [shade(pc, light, albedo, out) for _ in range(n)], repeat))
-        rep.add("cpca", f"{name}: shade (one call; timed {n} in a row)", med * 1e3, "ms",
-                bmed * 1e3,
-                "uncompressed packed shade (paired)", med, None, runs,
-                higher_is_better=False, pair_ratio=ratio, pair_ratios=pr,
-                one_thread_pair_ratio=one[4], one_thread_pair_ratios=one[5])
-        print(f"  {name} at mesh size, one thread: {one[1] / n * 1e6:.1f} us against "
-              f"{one[0] / n * 1e6:.1f} us, speed-up {one[4]:.2f}x "
-              f"(pairs {min(one[5]):.2f}-{max(one[5]):.2f})")
-        big, big_cpu, bound = _tiled_ratio(rep, name, repeat, P, c, light)
-        return ratio, big, one[4], big_cpu, bound
+
+        def plain():
+            return [shade(P, light, albedo, out) for _ in range(n)]
+
+        orders = {"frame": lambda: [shade(pc, light, albedo_s, out_s, slots=True)
+                                    for _ in range(n)],
+                  "vertex": lambda: [shade(pc, light, albedo, out) for _ in range(n)]}
+        speed = {}
+        for order, fn in orders.items():
+            bmed, med, _, runs, ratio, pr = paired(plain, fn, repeat)
+            one = _single_thread(lambda fn=fn: paired(plain, fn, repeat))
+            rep.add("cpca", f"{name}: shade in {order} order (one call; timed {n} in a row)",
+                    med * 1e3 / n, "ms", bmed * 1e3 / n,
+                    "uncompressed packed shade (paired)", med / n, None,
+                    [t / n for t in runs], higher_is_better=False, pair_ratio=ratio,
+                    pair_ratios=pr, one_thread_pair_ratio=one[4],
+                    one_thread_pair_ratios=one[5])
+            print(f"  {name}, {order} order, at mesh size, one thread: "
+                  f"{one[1] / n * 1e6:.1f} us against {one[0] / n * 1e6:.1f} us, speed-up "
+                  f"{one[4]:.2f}x (pairs {min(one[5]):.2f}-{max(one[5]):.2f})")
+            speed[order], speed[order + "_one"] = ratio, one[4]
+        speed.update(_tiled_ratio(rep, name, repeat, P, c, light))
+        return speed
     pk = P.kind
     LT, LT2 = pk.transferred(P.data, light), ck.transferred(c, light)
     bmed, med, _, runs, ratio, pr = paired(lambda: pk.transferred(P.data, light, LT),
@@ -131,7 +146,15 @@ def _timings(rep, name, repeat, P, c, ref, r, light, albedo, size):
     rep.add("cpca", f"{name}: whole frame {size}x{size}", fm * 1e3, "ms", fb * 1e3,
             "uncompressed frame (paired)", fm, None, fr, higher_is_better=False,
             pair_ratio=fratio, pair_ratios=fpr)
-    return ratio, fratio
+    return {"ML": ratio, "frame": fratio}
+
+
+def _slot_arrays(pc, albedo):
+    """The albedo in the slot order of PackedTransfer ``pc`` (padding 0), and a radiance
+    array of that order: what a Renderer makes once."""
+    albedo_s = np.zeros((pc.n_slots, 3), np.float32)
+    albedo_s[pc.slot_of] = albedo
+    return albedo_s, np.empty_like(albedo_s)
 
 
 def _single_thread(fn):
@@ -156,7 +179,9 @@ def _calls(V, work=2_000_000):
 def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
     """Shading paired at ~1M vertices (the mesh's transfer repeated, its compressed form
     with the same clusters): where the uncompressed kernel is bound by memory, not by
-    the caches a 20k-vertex transfer fits in. Returns the ratio."""
+    the caches a 20k-vertex transfer fits in. Returns the ratios (``big``: frame order,
+    ``big_cpu`` its CPU-second ratio, ``big_vertex``: vertex order) and ``bound``, each
+    kernel's percentage of its memory bound."""
     import dataclasses
 
     from bench import paired
@@ -173,35 +198,43 @@ def _tiled_ratio(rep, name, repeat, P, c, light, V=1_000_000):
     Pb = prepare(T)
     albedo = np.full((len(T), 3), 0.5, np.float32)
     out = np.empty((len(T), 3), np.float32)
-    bmed, med, _, runs, ratio, pr = paired(
-        lambda: shade(Pb, light, albedo, out),
-        lambda: shade(pbig, light, albedo, out), repeat)
+    albedo_s, out_s = _slot_arrays(pbig, albedo)
+
+    def plain():
+        shade(Pb, light, albedo, out)
+
+    def frame():
+        shade(pbig, light, albedo_s, out_s, slots=True)
+
+    bmed, med, _, runs, ratio, pr = paired(plain, frame, repeat)
     # CPU seconds of all threads too: blind to the slices other processes take, which
     # turn the wall times of parallel kernels into multiples of the scheduler's tick
-    cpu = paired(lambda: shade(Pb, light, albedo, out),
-                 lambda: shade(pbig, light, albedo, out), repeat,
-                 clock=time.process_time)
+    cpu = paired(plain, frame, repeat, clock=time.process_time)
+    vertex = paired(plain, lambda: shade(pbig, light, albedo, out), repeat)
     # the memory bound, in the same run: a copy of as many bytes as the uncompressed
     # kernel reads, which reads and writes each byte once
     src = np.ones(Pb.nbytes // 4, np.float32)
     dst = np.empty_like(src)
     cmed, _, _, _, _, _ = paired(lambda: np.copyto(dst, src), lambda: None, repeat)
     bandwidth = 2 * src.nbytes / cmed  # bytes per second
-    rows = big
+    t = big.frame_tiles()
     moved = {"plain": Pb.nbytes + 2 * out.nbytes,  # transfer + albedo + radiance
-             "cpca": rows.frame_tiles().nbytes + 2 * out.nbytes}  # tiles: weights, dest
-    bound = {k: 100 * b / bandwidth / t for (k, b), t in zip(moved.items(), (bmed, med),
+             # frame order: the tiles' clusters and weights, albedo and radiance by slot
+             "cpca": t.cluster.nbytes + t.weights.nbytes + 2 * out_s.nbytes}
+    bound = {k: 100 * b / bandwidth / s for (k, b), s in zip(moved.items(), (bmed, med),
                                                             strict=True)}
-    rep.add("cpca", f"{name}: shade, tiled to V={len(T)}", med * 1e3, "ms", bmed * 1e3,
-            "uncompressed packed shade (paired)", med, None, runs, higher_is_better=False,
-            pair_ratio=ratio, pair_ratios=pr, cpu_pair_ratio=cpu[4], copy_GBps=bandwidth / 1e9,
+    rep.add("cpca", f"{name}: shade in frame order, tiled to V={len(T)}", med * 1e3, "ms",
+            bmed * 1e3, "uncompressed packed shade (paired)", med, None, runs,
+            higher_is_better=False, pair_ratio=ratio, pair_ratios=pr, cpu_pair_ratio=cpu[4],
+            vertex_order_pair_ratio=vertex[4], copy_GBps=bandwidth / 1e9,
             bytes_per_vertex={k: b / len(T) for k, b in moved.items()},
             percent_of_memory_bound=bound)
     print(f"  {name} at V={len(T)}: copy {bandwidth / 1e9:.2f} GB/s; bytes per vertex "
           f"plain {moved['plain'] / len(T):.0f}, compressed {moved['cpca'] / len(T):.0f}; "
           f"each kernel at {bound['plain']:.0f}% / {bound['cpca']:.0f}% of its memory bound; "
-          f"speed-up {ratio:.2f}x wall, {cpu[4]:.2f}x CPU seconds")
-    return ratio, cpu[4], bound
+          f"speed-up {ratio:.2f}x wall, {cpu[4]:.2f}x CPU seconds (vertex order "
+          f"{vertex[4]:.2f}x)")
+    return {"big": ratio, "big_cpu": cpu[4], "big_vertex": vertex[4], "bound": bound}
 
 
 def _case(rep, scene, label, grid, quick, repeat, size, table):
@@ -279,10 +312,12 @@ def markdown(table, light_names):
              "|---|---|---|---|---|---|---|---|---|"]
     for (label, V, G, K, N, weights, plain, packed, ratio_mem, fit_s, errs, speed, cost,
          c) in table:
-        sp = (f"M L {speed[0]:.2f}x, frame {speed[1]:.2f}x" if G else
-              f"{speed[0]:.2f}x (one thread {speed[2]:.2f}x); at 1M vertices "
-              f"{speed[1]:.2f}x ({speed[3]:.2f}x CPU s; {speed[4]['plain']:.0f}% / "
-              f"{speed[4]['cpca']:.0f}% of the memory bound)")
+        sp = (f"M L {speed['ML']:.2f}x, frame {speed['frame']:.2f}x" if G else
+              f"{speed['frame']:.2f}x (one thread {speed['frame_one']:.2f}x; vertex order "
+              f"{speed['vertex']:.2f}x, one thread {speed['vertex_one']:.2f}x); at 1M "
+              f"vertices {speed['big']:.2f}x ({speed['big_cpu']:.2f}x CPU s; vertex order "
+              f"{speed['big_vertex']:.2f}x; {speed['bound']['plain']:.0f}% / "
+              f"{speed['bound']['cpca']:.0f}% of the memory bound)")
         rel = getattr(c, "matrix", c).relative_error
         Ncell = f"E = {N:g}: {_ranks(c)}" if isinstance(N, float) else N
         lines.append(

@@ -81,6 +81,20 @@ class TransferKind:
         non-finite results."""
         raise NotImplementedError
 
+    def slot_order(self, data: Any) -> tuple[NDArray[np.int32], int] | None:
+        """The order in which :meth:`shade_slots` writes the packed ``data``'s radiance,
+        when its kernel streams faster in an order of its own than in vertex order:
+        (slot (V,) int32, each vertex's row; S, the rows, some of them padding). None
+        (the default): vertex order is the kernel's own."""
+        return None
+
+    def shade_slots(self, data: Any, light: np.ndarray, albedo: np.ndarray,
+                    out: np.ndarray) -> int:
+        """:meth:`shade` of packed ``data`` in the kind's :meth:`slot_order`: albedo and
+        out are (S, 3) float32, row ``slot[v]`` holding vertex v (padding rows: albedo
+        0). Only for kinds whose slot order is not None."""
+        raise NotImplementedError
+
     def diffuse_part(self, coeffs: Any) -> tuple[str, Any]:
         """(kind name, transfer) of the view-independent diffuse transfer of every vertex
         in a plain form the diffuse kinds shade (L_o = rho / pi T . L): the transfer

@@ -163,6 +163,16 @@ class CpcaVectorKind(_Compressed, TransferKind):
               out: np.ndarray, packed: bool, view: np.ndarray | None = None) -> int:
         return _shade_rows(data, light, albedo, out)
 
+    def slot_order(self, data: CpcaRows) -> tuple[NDArray[np.int32], int]:
+        """The tiles' slot order (:attr:`prt.kinds.cpca_kernel.Tiles.slot`): a frame
+        writes each tile's rows contiguously, not scattered through the cluster sort."""
+        t = data.frame_tiles()
+        return t.slot, int(t.dest.size)
+
+    def shade_slots(self, data: CpcaRows, light: np.ndarray, albedo: np.ndarray,
+                    out: np.ndarray) -> int:
+        return data.shade(np.ascontiguousarray(light, np.float64), albedo, out, slots=True)
+
     def features(self, coeffs: CpcaRows) -> NDArray[np.float64]:
         return self.vector_kind.features(self.decompress(coeffs))
 

@@ -9,10 +9,14 @@ that every tile of TILE rows belongs to one cluster. A tile stores its cluster, 
 output indices (``dest``, -1 for padding) and its weights transposed, (N, TILE) float32
 (float16 weights decoded once at load). A frame then broadcasts the tile's cluster
 products and does, per component n, one multiply-add per output over TILE contiguous
-lanes (TILE = 32 float32 is four AVX2 registers per output, kept in registers across n
-for the vector kinds' three outputs), and writes each row's outputs through ``dest``. The
-window keeps that scatter (and the albedo's gather) within 2^15 rows, in L2, whatever the
-vertex order.
+lanes (TILE = 32 float32 is four AVX2 registers per output), and writes each row's
+outputs either through ``dest`` (vertex order: a scatter, which the window keeps within
+2^15 rows whatever the vertex order) or in *slot order*: row t TILE + j of the output
+holds tile t's lane j (``Tiles.slot`` maps each vertex to its slot). A renderer reads
+slot order (:attr:`prt.shading.shade.PackedTransfer.slot_of`: its faces renumbered
+once, its albedo permuted once), so its frames stream albedo and radiance sequentially:
+at 1M vertices that is over twice as fast as the scatter, which took more than half of
+the kernel's time (README, *Compressed transfer*).
 
 Variable rate (``prt compress --error``) runs each tile to its cluster's own rank n_k,
 so fewer stored weights are also less work.
@@ -62,11 +66,14 @@ class Tiles:
     dest : (T, TILE) int32, each lane's row in [0, R), -1 for padding (only after a
         tile's rows)
     weights : (T, N, TILE) float32, zero for padding
+    slot : (R,) int32, each row's slot t TILE + j (its tile t and lane j): the inverse
+        of ``dest``; the slot order has T TILE rows, padding included
     """
 
     cluster: np.ndarray
     dest: np.ndarray
     weights: np.ndarray
+    slot: np.ndarray
 
     @property
     def nbytes(self) -> int:
@@ -93,8 +100,10 @@ def tiles(cluster: np.ndarray, weights: np.ndarray) -> Tiles:
     W = np.zeros((T * TILE, N), np.float32)
     W[slot] = weights[order]
     per_run = cluster[order][first] if R else np.zeros(0, np.int64)
+    slot_of = np.empty(R, np.int32)
+    slot_of[order] = slot
     return Tiles(np.repeat(per_run, n_tiles).astype(np.int32), dest.reshape(T, TILE),
-                 np.ascontiguousarray(W.reshape(T, TILE, N).transpose(0, 2, 1)))
+                 np.ascontiguousarray(W.reshape(T, TILE, N).transpose(0, 2, 1)), slot_of)
 
 
 def vector_products(X: np.ndarray, L: np.ndarray, K: int, P0: np.ndarray,
@@ -130,10 +139,15 @@ def shade3(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
            P0: np.ndarray, PN: np.ndarray, albedo: np.ndarray, out: np.ndarray) -> int:
     """out[v, c] = albedo[v, c] (P0[k, c] + sum_{n < ranks[k]} w[v, n] PN[k, n, c]): the
     vector kinds' :func:`combine` (E = 3, per = 1) times the albedo, the products already
-    divided by pi (:func:`vector_products`), with its three outputs' accumulators (12
-    AVX2 registers) held across the components. albedo, out (V, 3) float32. Returns the
-    count of vertices with a non-finite result."""
+    divided by pi (:func:`vector_products`), the three outputs' accumulators held across
+    the components.
+
+    With ``dest`` the tiles' (T, TILE) output rows, albedo and out are (V, 3) float32 in
+    vertex order; with ``dest`` empty ((0, TILE)), they are (T TILE, 3) in slot order
+    (row t TILE + j for tile t's lane j; padding rows get 0 when their albedo is 0).
+    Returns the count of vertices with a non-finite result."""
     T = W.shape[0]
+    slots = dest.shape[0] == 0
     n_tasks = (T + _TASK - 1) // _TASK
     bad = np.zeros(n_tasks, np.int64)
     for task in prange(n_tasks):
@@ -152,6 +166,18 @@ def shade3(tc: np.ndarray, dest: np.ndarray, W: np.ndarray, ranks: np.ndarray,
                     acc[0, j] += w * p0
                     acc[1, j] += w * p1
                     acc[2, j] += w * p2
+            if slots:
+                # contiguous rows: the sequential reads and writes of a frame's layout;
+                # padding lanes have zero weights, so they count only if the products do
+                s0 = t * TILE
+                for j in range(TILE):
+                    r = acc[0, j] * albedo[s0 + j, 0]
+                    g = acc[1, j] * albedo[s0 + j, 1]
+                    b = acc[2, j] * albedo[s0 + j, 2]
+                    out[s0 + j, 0], out[s0 + j, 1], out[s0 + j, 2] = r, g, b
+                    if not (finite(r) and finite(g) and finite(b)):
+                        bad[task] += 1
+                continue
             for j in range(TILE):
                 v = dest[t, j]
                 if v < 0:

@@ -23,7 +23,7 @@ from prt.kinds.cpca_kernel import (
 )
 from prt.kinds.vector import CHANNEL
 
-__all__ = ["LAYOUT", "PREFIX", "READS", "CpcaRows", "names"]
+__all__ = ["LAYOUT", "PREFIX", "READS", "CpcaRows", "index_dtype", "names"]
 
 #: The prefix of a compressed kind's name, before its source kind's.
 PREFIX = "cpca_"
@@ -32,13 +32,25 @@ PREFIX = "cpca_"
 #: weights padded, no ranks, no layout member; 2: :class:`CpcaRows`, ranks and unpadded
 #: bases and weights; 3: as 2, and the means and bases may be float16, and a per-channel
 #: glossy kind's matrices may be stored one row per channel with a basis shared by the
-#: channels, :class:`prt.kinds.cpca.CpcaGlossy`). Files are written as :data:`LAYOUT`;
-#: loading reads :data:`READS` and refuses any other.
-LAYOUT = 3
+#: channels, :class:`prt.kinds.cpca.CpcaGlossy`; 4: as 3, and the vertices' cluster
+#: indices stored in the narrowest unsigned type that holds K - 1, :func:`index_dtype`).
+#: Files are written as :data:`LAYOUT`; loading reads :data:`READS` and refuses any other.
+LAYOUT = 4
 
 #: The layout versions loading reads (a layout-2 file is a layout-3 one with float32
-#: means and bases and one matrix row per glossy vertex).
-READS = (2, 3)
+#: means and bases and one matrix row per glossy vertex; layouts 2 and 3 store the
+#: cluster indices as int32).
+READS = (2, 3, 4)
+
+
+def index_dtype(K: int) -> np.dtype:
+    """The stored type of cluster indices in [0, K): uint8 up to K = 256, then uint16,
+    then uint32 (a quarter of int32's bytes for the usual K <= 256: 13% of a bunny file
+    at K = 128, N = 8 in float16)."""
+    for t in (np.uint8, np.uint16):
+        if K <= np.iinfo(t).max + 1:
+            return np.dtype(t)
+    return np.dtype(np.uint32)
 
 
 @dataclass(eq=False)
@@ -131,7 +143,8 @@ class CpcaRows:
         per-frame form made by ``pack`` is not counted)."""
         D = self.means.shape[1]
         return (int(self.means.nbytes) + int(self.ranks.sum()) * D * self.bases.itemsize
-                + int(self.cluster.nbytes) + int(self.ranks.nbytes)
+                + self.cluster.size * index_dtype(self.clusters).itemsize
+                + int(self.ranks.nbytes)
                 + self.stored_weights * self.weights.dtype.itemsize)
 
     @property
@@ -179,7 +192,7 @@ class CpcaRows:
         used = np.arange(N)[None, :] < self.ranks[:, None]  # (K, N)
         return {f"{prefix}layout": np.int64(LAYOUT), f"{prefix}means": self.means,
                 f"{prefix}bases": self.bases[used], f"{prefix}ranks": self.ranks,
-                f"{prefix}cluster": self.cluster,
+                f"{prefix}cluster": self.cluster.astype(index_dtype(self.clusters)),
                 f"{prefix}weights": self.weights[used[self.cluster]],
                 f"{prefix}clusters": np.int64(self.clusters),
                 f"{prefix}components": np.int64(N),
@@ -202,7 +215,8 @@ class CpcaRows:
         ok = (np.ndim(means) == 2 and len(means) == K and np.shape(ranks) == (K,)
               and ranks.dtype == np.int32 and np.ndim(cluster) == 1
               and (layout > 2 or means.dtype == bases.dtype == np.float32)
-              and cluster.dtype == np.int32 and np.ndim(bases) == 2
+              and cluster.dtype == (index_dtype(K) if layout > 3 else np.int32)
+              and np.ndim(bases) == 2
               and np.shape(bases)[1] == np.shape(means)[1] and np.ndim(weights) == 1
               and err.size == 2)
         ok = ok and K >= 1 and 0 <= ranks.min() <= ranks.max() <= N and (
@@ -215,6 +229,7 @@ class CpcaRows:
         full_bases[used] = bases
         full_weights = np.zeros((cluster.size, N), weights.dtype)
         full_weights[used[cluster]] = weights
+        cluster = cluster.astype(np.int32)  # the kernels' index type
         return cls(base, means, full_bases, cluster, full_weights, float(err[0]),
                    float(err[1]), ranks)
 
@@ -257,12 +272,15 @@ class CpcaRows:
                            self.frame_weights(),
                            *frame_products(P, K, self.components), out))
 
-    def shade(self, light: np.ndarray, albedo: np.ndarray, out: np.ndarray) -> int:
+    def shade(self, light: np.ndarray, albedo: np.ndarray, out: np.ndarray,
+              slots: bool = False) -> int:
         """out (V, 3) float32 = albedo / pi times the transfer (vector rows) applied to
         the lighting L (C, 3) float64: the K (N + 1) products
         (:func:`prt.kinds.cpca_kernel.vector_products`, from :attr:`stacked` when packed),
         then N multiply-adds per channel per vertex
         (:func:`prt.kinds.cpca_kernel.shade3`). albedo (V, 3) float32, C-contiguous.
+        With ``slots``, albedo and out are (S, 3) in the tiles' slot order instead
+        (:attr:`prt.kinds.cpca_kernel.Tiles.slot`, S = T TILE).
         Returns the count of vertices with a non-finite result."""
         K, N = self.clusters, self.components
         if not out.shape[0]:
@@ -271,7 +289,8 @@ class CpcaRows:
         P0, PN = np.empty((K, 3), np.float32), np.empty((K, N, 3), np.float32)
         vector_products(X, light, K, P0, PN)
         t = self.frame_tiles()
-        return int(shade3(t.cluster, t.dest, t.weights, self.ranks, P0, PN, albedo, out))
+        dest = t.dest[:0] if slots else t.dest
+        return int(shade3(t.cluster, dest, t.weights, self.ranks, P0, PN, albedo, out))
 
 
 def names(prefix: str) -> tuple:

@@ -8,7 +8,9 @@ interactive rates:
    :func:`prt.sh.rotation.rotation_matrix` (the rotated lighting is L'(w) = L(R^-1 w));
 2. per-vertex outgoing radiance with :func:`prt.shading.shade.shade` (albedo / pi times
    T . L') on the transfer packed once by :func:`prt.shading.shade.prepare` at
-   construction;
+   construction, in the order its kernel streams fastest (``slots=True``: for
+   compressed vector transfer the cluster-sorted tiles' slots, the faces renumbered
+   and the albedo permuted once here);
 3. interpolation, box filter and coverage compositing with :mod:`prt.render.vbuffer`;
 4. the background where samples miss (:mod:`prt.render.background`): the environment map
    seen through the camera (at R^-1 d for view direction d), its band-limited SH
@@ -139,6 +141,18 @@ class Renderer:
         self._mesh = (positions, self.faces, twins)
         self._positions_world = positions_world
         self._radiance = np.empty((V, 3), np.float32)
+        # A kind with an order of its own (compressed vector transfer: cluster-sorted
+        # tiles) is shaded in it every frame, its faces renumbered and its albedo
+        # permuted once here, so that its kernel streams albedo and radiance in order
+        # instead of scattering them (prt.shading.shade.shade, slots=True).
+        P = self.transfer
+        self._frame_faces, self._frame_albedo = self.faces, self.albedo
+        self._frame_radiance = self._radiance
+        if P.slot_of is not None and not P.kind.per_pixel:
+            self._frame_faces = np.ascontiguousarray(P.slot_of[self.faces])
+            self._frame_albedo = np.zeros((P.n_slots, 3), np.float32)
+            self._frame_albedo[P.slot_of] = self.albedo
+            self._frame_radiance = np.empty((P.n_slots, 3), np.float32)
         self._normals = None
         self._transferred: np.ndarray | None = None  # per-pixel kinds: this frame's transferred radiance
         if self.transfer.kind.per_pixel:
@@ -183,6 +197,8 @@ class Renderer:
         and the Embree scene and traces only its own visibility buffer."""
         other = copy.copy(self)
         other._radiance = np.empty_like(self._radiance)
+        other._frame_radiance = (other._radiance if self._frame_radiance is self._radiance
+                                 else np.empty_like(self._frame_radiance))
         other._trace(camera)
         return other
 
@@ -210,9 +226,10 @@ class Renderer:
     def _surface_radiance(self, light):
         """What the visibility buffer interpolates: every vertex's radiance, or for a
         view-dependent kind the diffuse vertices' (glossy ones 0, shaded per pixel)."""
-        if self._pixels is None:
-            return self.vertex_radiance(light)
         light = fit_order(light, self.transfer.n_coeffs)
+        if self._pixels is None:
+            return shade(self.transfer, light, self._frame_albedo, out=self._frame_radiance,
+                         view=self._view, slots=True)
         tk = self.transfer.kind
         if tk.shade_diffuse(self.transfer.data, self.transfer.n_vertices, light,
                             self.albedo, self._radiance):
@@ -283,7 +300,7 @@ class Renderer:
         t2 = time.perf_counter()
         if out is None:
             out = np.empty(self.shape + (3,), np.float32).view(Frame)
-        img = self.vbuffer.resolve(self.faces, radiance, back, out)
+        img = self.vbuffer.resolve(self._frame_faces, radiance, back, out)
         if self._pixels is not None:
             assert self._transferred is not None  # per-pixel kinds: set by _surface_radiance
             self._pixels.add(self._transferred, img)

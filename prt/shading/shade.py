@@ -42,15 +42,23 @@ class PackedTransfer:
     dtype : numpy.dtype, float32 or float16, the storage type of the source transfer
     shape : tuple, the plain shape of the kind
     nbytes : int, bytes one :func:`shade` call streams (``data.nbytes``, padding included)
+    slot_of : (V,) int32 or None, each vertex's row in the kind's own radiance order
+        (:meth:`prt.kinds.base.TransferKind.slot_order`), None for vertex order
+    n_slots : int, S, the rows of that order (V for vertex order)
     """
 
-    __slots__ = ("data", "kind", "n_vertices", "n_coeffs")
+    __slots__ = ("data", "kind", "n_vertices", "n_coeffs", "slot_of", "n_slots")
 
     def __init__(self, data: Any, kind: TransferKind, n_vertices: int, n_coeffs: int) -> None:
         self.data = data
         self.kind = kind
         self.n_vertices = int(n_vertices)
         self.n_coeffs = int(n_coeffs)
+        order = kind.slot_order(data)
+        self.slot_of: NDArray[np.int32] | None = None
+        self.n_slots = self.n_vertices
+        if order is not None:
+            self.slot_of, self.n_slots = order
 
     @property
     def dtype(self) -> np.dtype:
@@ -129,7 +137,8 @@ def transfer_bytes(transfer: Any) -> int:
 
 
 def shade(transfer: Any, light: ArrayLike, albedo: ArrayLike, out: np.ndarray | None = None,
-          kind: str | None = None, view: ArrayLike | None = None) -> NDArray[np.float32]:
+          kind: str | None = None, view: ArrayLike | None = None,
+          slots: bool = False) -> NDArray[np.float32]:
     """Outgoing radiance at every vertex: ``(albedo/pi) * transfer . light``.
 
     Parameters
@@ -153,10 +162,17 @@ def shade(transfer: Any, light: ArrayLike, albedo: ArrayLike, out: np.ndarray | 
     view : (V, 3) array_like, float, optional
         Unit directions from each vertex toward the viewer (world frame), for a
         view-dependent kind (and only for one: the diffuse kinds take none).
+    slots : bool, optional
+        Work in the kind's own order (a :class:`PackedTransfer` only): ``albedo`` and
+        ``out`` are (S, 3), row ``transfer.slot_of[v]`` for vertex v, S =
+        ``transfer.n_slots`` (padding rows are never read; give them albedo 0). The
+        order the kernel streams fastest, which a renderer reads with its faces
+        renumbered once (:class:`prt.render.renderer.Renderer`); vertex order (S = V)
+        for kinds without one.
 
     Returns
     -------
-    (V, 3) float32 ndarray
+    (V, 3) float32 ndarray (or (S, 3) with ``slots``)
         Outgoing radiance L_o per vertex and channel, in the environment map's units.
 
     Raises
@@ -173,6 +189,8 @@ def shade(transfer: Any, light: ArrayLike, albedo: ArrayLike, out: np.ndarray | 
     double the cost of this memory-bound call).
     """
     packed = isinstance(transfer, PackedTransfer)
+    if slots and not packed:
+        raise PrtError("slots=True shades a PackedTransfer (prepare it once)")
     if packed:
         tk, data = transfer.kind, transfer.data
         V, C = transfer.n_vertices, transfer.n_coeffs
@@ -190,20 +208,25 @@ def shade(transfer: Any, light: ArrayLike, albedo: ArrayLike, out: np.ndarray | 
     if not np.all(np.isfinite(light)):
         raise PrtError("light coefficients contain NaN or Inf")
     light = np.ascontiguousarray(light)
+    own = slots and transfer.slot_of is not None
+    S = transfer.n_slots if own else V
     albedo = np.asarray(albedo, dtype=np.float32)
     if albedo.shape == (3,):
-        albedo = np.broadcast_to(albedo, (V, 3))
-    if albedo.shape != (V, 3):
-        raise PrtError(f"albedo must have shape ({V}, 3) or (3,), got {albedo.shape}")
+        albedo = np.broadcast_to(albedo, (S, 3))
+    if albedo.shape != (S, 3):
+        raise PrtError(f"albedo must have shape ({S}, 3) or (3,), got {albedo.shape}")
     albedo = np.ascontiguousarray(albedo)
     if out is None:
-        out = np.empty((V, 3), dtype=np.float32)
-    elif (not isinstance(out, np.ndarray) or out.shape != (V, 3) or out.dtype != np.float32
+        out = np.empty((S, 3), dtype=np.float32)
+    elif (not isinstance(out, np.ndarray) or out.shape != (S, 3) or out.dtype != np.float32
           or not out.flags.c_contiguous or not out.flags.writeable):
-        raise PrtError(f"out must be a writeable C-contiguous ({V}, 3) float32 array")
+        raise PrtError(f"out must be a writeable C-contiguous ({S}, 3) float32 array")
 
     view = _check_view(tk, view, V)
-    bad = tk.shade(data, V, light, albedo, out, packed, view)
+    if own:
+        bad = tk.shade_slots(data, light, albedo, out)
+    else:
+        bad = tk.shade(data, V, light, albedo, out, packed, view)
     if bad:
         raise PrtError(f"shading produced NaN/Inf at {bad} of {V} vertices: the transfer or "
                        "albedo contains NaN or Inf there (corrupt transfer file?), or the "

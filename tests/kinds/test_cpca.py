@@ -41,6 +41,32 @@ def test_shading_compressed_equals_shading_its_reconstruction(kind, channels, we
 
 
 @pytest.mark.parametrize("kind, channels", [("scalar", 1), ("channel", 3)])
+def test_frames_shade_in_slot_order_as_in_vertex_order(kind, channels, rng):
+    """A renderer shades compressed vector transfer in its tiles' slot order (faces
+    renumbered, albedo permuted once): the image is the one resolved from the
+    vertex-order radiance, bit for bit."""
+    P, F = unit_sphere(2)
+    T = smooth_transfer(P, 3, channels, rng)
+    c = compress(T, kind, 6, 3, seed=1)
+    albedo = rng.uniform(0.2, 0.9, (len(P), 3))
+    r = Renderer(CAM, P, F, c, albedo, kind=c.kind)
+    S = r.transfer.n_slots
+    assert r.transfer.slot_of is not None and S > len(P)
+    L = light(3, rng)
+    frame = r.frame(L)
+    assert frame.max() > 0.05
+    assert np.array_equal(frame, r.vbuffer.resolve(r.faces, r.vertex_radiance(L).copy()))
+    with pytest.raises(PrtError, match=rf"albedo must have shape \({S}, 3\)"):
+        shade(r.transfer, L, albedo, slots=True)
+    # a kind without an order of its own: slot order is vertex order
+    plain = prepare(T, kind)
+    assert plain.slot_of is None and plain.n_slots == len(P)
+    assert np.array_equal(shade(plain, L, albedo, slots=True), shade(plain, L, albedo))
+    with pytest.raises(PrtError, match="slots=True shades a PackedTransfer"):
+        shade(T, L, albedo, slots=True)
+
+
+@pytest.mark.parametrize("kind, channels", [("scalar", 1), ("channel", 3)])
 def test_all_components_render_the_uncompressed_image(kind, channels, rng):
     P, F = unit_sphere(2)
     T = smooth_transfer(P, 3, channels, rng)
@@ -122,3 +148,10 @@ def test_bad_input_is_refused_in_one_line(rng):
     with pytest.raises(PrtError, match="cannot be grown"):
         registry.get("cpca_scalar").concat(compress(T, "scalar", 2, 1),
                                            compress(T, "scalar", 2, 1))
+
+
+def test_cluster_indices_are_stored_in_the_narrowest_unsigned_type():
+    from prt.kinds.cpca_rows import index_dtype
+
+    assert [index_dtype(K) for K in (1, 256, 257, 65536, 65537)] == [
+        np.uint8, np.uint8, np.uint16, np.uint16, np.uint32]

@@ -31,6 +31,7 @@ def test_tiles_hold_every_row_once_in_one_cluster_per_tile(R, rng):
     lanes = t.dest.reshape(-1)
     rows = lanes[lanes >= 0]
     assert np.array_equal(np.sort(rows), np.arange(R))  # each row exactly once
+    assert t.slot.dtype == np.int32 and np.array_equal(lanes[t.slot], np.arange(R))
     tile_of = np.repeat(np.arange(T), TILE)[lanes >= 0]
     assert np.array_equal(t.cluster[tile_of], cluster[rows])  # one cluster per tile
     lane_weights = t.weights.transpose(0, 2, 1).reshape(-1, N)
@@ -81,3 +82,28 @@ def test_kernels_equal_numpy_over_many_tasks_and_windows(rng):
     # a NaN or Inf weight or albedo is counted, once per row
     albedo[[5, 9000], 1] = [np.nan, np.inf]
     assert shade3(t.cluster, t.dest, t.weights, ranks, Q0, QN, albedo, rad) == 2
+
+
+def test_slot_order_is_vertex_order_permuted_bit_for_bit(rng):
+    """shade3 with no dest writes tile t's lane j to row t TILE + j: the same values as
+    the scatter into vertex order, bit for bit (the same arithmetic), rows slot[v]."""
+    R, K, N = WINDOW + 4321, 9, 5
+    cluster, W = _rows(rng, R, K, N)
+    ranks = np.full(K, N, np.int32)
+    ranks[2] = 1  # variable rate too
+    W[cluster == 2, 1:] = 0.0
+    t = tiles(cluster, W)
+    Q0 = rng.normal(size=(K, 3)).astype(np.float32)
+    QN = rng.normal(size=(K, N, 3)).astype(np.float32)
+    albedo = rng.random((R, 3)).astype(np.float32)
+    vert = np.empty((R, 3), np.float32)
+    assert shade3(t.cluster, t.dest, t.weights, ranks, Q0, QN, albedo, vert) == 0
+    S = t.dest.size
+    albedo_s = np.zeros((S, 3), np.float32)
+    albedo_s[t.slot] = albedo
+    slot = np.full((S, 3), -1.0, np.float32)
+    assert shade3(t.cluster, t.dest[:0], t.weights, ranks, Q0, QN, albedo_s, slot) == 0
+    assert np.array_equal(slot[t.slot], vert)
+    assert not slot[t.dest.reshape(-1) < 0].any()  # padding: albedo 0, radiance 0
+    albedo_s[t.slot[[7, 30000]], 2] = [np.inf, np.nan]
+    assert shade3(t.cluster, t.dest[:0], t.weights, ranks, Q0, QN, albedo_s, slot) == 2

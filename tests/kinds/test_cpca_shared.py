@@ -1,7 +1,7 @@
 """Compressed symmetric glossy matrices stored as their upper triangles, per-channel
 glossy matrices with one basis shared by the channels
 (``share_channels``: a row of C*C floats per channel), and float16 cluster means and
-components (``basis="float16"``, file layout 3): shading compressed equals shading the
+components (``basis="float16"``, file layout 3 and later): shading compressed equals shading the
 reconstruction, each cluster's error is the SVD tail of its stored rows (Eckart-Young),
 one cluster per row is exact, files round-trip, and layout-2 files still load."""
 
@@ -44,9 +44,10 @@ def test_shared_channels_shade_as_their_reconstruction(basis, rng):
     m = c.matrix
     assert c.rows_per_vertex == 3 and m.means.shape == (6, C * C)
     assert m.cluster.shape == (3 * G,) and m.means.dtype == m.bases.dtype == basis
-    # every stored array counted: means, bases, ranks, cluster indices, weights
+    # every stored array counted: means, bases, ranks, cluster indices (uint8: K = 6),
+    # weights
     item = np.dtype(basis).itemsize
-    assert m.nbytes == 6 * 5 * C * C * item + 6 * 4 + 3 * G * 4 + 3 * G * 4 * 4
+    assert m.nbytes == 6 * 5 * C * C * item + 6 * 4 + 3 * G * 1 + 3 * G * 4 * 4
     rec = registry.get(c.kind).decompress(c)
     # the unpack: row 3 g + c is channel c of matrix g
     np.testing.assert_array_equal(rec.matrix.transpose(0, 3, 1, 2).reshape(3 * G, -1),
@@ -97,27 +98,37 @@ def test_layout_3_round_trips_and_layout_2_files_load(tmp_path, rng):
         r = transferfile.load(tmp_path / "c.npz")
         tk = registry.get(r.kind)
         members = tk.to_members(r.coeffs)
-        assert int(members["cpca_layout"]) == LAYOUT == 3
+        assert int(members["cpca_layout"]) == LAYOUT == 4
+        assert members["cpca_cluster"].dtype == np.uint8  # K = 3: the narrowest type
         for name, a in tk.to_members(c.coeffs).items():
             assert np.array_equal(a, members[name]), name
         np.testing.assert_array_equal(shade(r.coeffs, L, r.albedo, kind=r.kind, view=view),
                                       shade(c.coeffs, L, r.albedo, kind=c.kind, view=view))
-    # the file main writes (layout 2: float32 means and bases, a row per glossy vertex)
+    # the files earlier prt wrote (layout 2: float32 means and bases, a row per glossy
+    # vertex; layouts 2 and 3: int32 cluster indices) load alike
     with np.load(tmp_path / "c.npz") as z:
         members = dict(z)
-    for prefix in ("cpca_", "cpca_vector_"):
-        members[prefix + "layout"] = np.int64(2)
-    np.savez(tmp_path / "two.npz", **members)
-    old = transferfile.load(tmp_path / "two.npz")
-    np.testing.assert_array_equal(shade(old.coeffs, L, old.albedo, kind=old.kind, view=view),
-                                  shade(c.coeffs, L, old.albedo, kind=c.kind, view=view))
-    # layout 2 never had float16 means, and no layout after 3 is known
+    for layout in (2, 3):
+        for prefix in ("cpca_", "cpca_vector_"):
+            members[prefix + "layout"] = np.int64(layout)
+            members[prefix + "cluster"] = members[prefix + "cluster"].astype(np.int32)
+        np.savez(tmp_path / "old.npz", **members)
+        old = transferfile.load(tmp_path / "old.npz")
+        assert old.coeffs.vector.cluster.dtype == np.int32
+        np.testing.assert_array_equal(
+            shade(old.coeffs, L, old.albedo, kind=old.kind, view=view),
+            shade(c.coeffs, L, old.albedo, kind=c.kind, view=view))
+    # layout 2 never had float16 means, layout 4 has no int32 clusters, and no layout
+    # after 4 is known
     half = compress_data(data, 3, 2, basis="float16")
     transferfile.save(tmp_path / "h.npz", half)
     with np.load(tmp_path / "h.npz") as z:
         members = dict(z)
-    for layout, match in ((2, "disagree"), (4, "layout version 4")):
+    wide = members["cpca_cluster"].astype(np.int32)
+    for layout, cluster, match in ((2, wide, "disagree"), (4, wide, "disagree"),
+                                   (5, members["cpca_cluster"], "layout version 5")):
         members["cpca_layout"] = np.int64(layout)
+        members["cpca_cluster"] = cluster
         np.savez(tmp_path / "bad.npz", **members)
         with pytest.raises(PrtError, match=match) as e:
             transferfile.load(tmp_path / "bad.npz")
