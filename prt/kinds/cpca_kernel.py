@@ -15,7 +15,7 @@ outputs either through ``dest`` (vertex order: a scatter, which the window keeps
 holds tile t's lane j (``Tiles.slot`` maps each vertex to its slot). A renderer reads
 slot order (:attr:`prt.shading.shade.PackedTransfer.slot_of`: its faces renumbered
 once, its albedo permuted once), so its frames stream albedo and radiance sequentially:
-at 1M vertices that is over twice as fast as the scatter, which took more than half of
+at 1M vertices that is 1.5-2x as fast as the scatter, which took more than half of
 the kernel's time (README, *Compressed transfer*).
 
 Variable rate (``prt compress --error``) runs each tile to its cluster's own rank n_k,
