@@ -63,8 +63,10 @@ Usage::
                           [--repeat 7] [-o out/bench] [--readme README.md]
 
 ``--quick`` shrinks every problem (fewer directions, no 4096x2048 map, the decimated bunny
-at 64 samples, 100k vertices only, a 256x256 frame) so the suite runs in under a minute;
-its figures are for smoke-testing, the README's come from a full run.
+at 64 samples, 100k vertices only, a 256x256 frame, a few CPCA fits of 3 rounds each)
+so the suite runs in about 7 minutes on 2 cores (6.5 measured; the CPCA fits and the Dask
+clusters take most of it); its figures are for smoke-testing, the README's come from a
+full run.
 """
 
 import argparse
@@ -766,7 +768,7 @@ def update_readme(path: Path, records, meta):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small problems, under a minute")
+    ap.add_argument("--quick", action="store_true", help="small problems, about 7 minutes on 2 cores")
     ap.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset")
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per figure")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "out" / "bench",

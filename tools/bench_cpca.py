@@ -18,9 +18,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 #: (scene, label, (K, N[, "shared"]) grid); the quick run takes the first two of each grid
-#: and the variable-rate and shared entries: a float N is ``--error N`` (each cluster's
-#: relative RMS error); "shared" is ``--share-channels --float16-basis`` (glossy only),
-#: "f16 basis" ``--float16-basis`` alone; both with float16 weights.
+#: and the first variable-rate and the first shared entry (:func:`_quick`): a float N is
+#: ``--error N`` (each cluster's relative RMS error); "shared" is ``--share-channels
+#: --float16-basis`` (glossy only), "f16 basis" ``--float16-basis`` alone; both with
+#: float16 weights.
 CASES = (("bunny.toml", "bunny diffuse",
           ((64, 8), (128, 8), (128, 8, "f16 basis"), (64, 8, "f16 basis"),
            (128, 6, "f16 basis"), (64, 0.005))),
@@ -35,6 +36,18 @@ CASES = (("bunny.toml", "bunny diffuse",
 #: 625-float matrix rows to convergence takes 5 to 20 minutes on the shared machine; the
 #: error never rises from round to round, so a capped fit is only less tight.
 GLOSSY_ITERATIONS = 25
+
+#: The refit/assign rounds of a glossy fit in the quick run (a smoke test, not a figure).
+QUICK_ITERATIONS = 3
+
+
+def _quick(grid):
+    """The entries of ``grid`` a quick run takes: the first two, the first variable-rate
+    one (a float N) and the first shared one."""
+    rate = [g for g in grid if isinstance(g[1], float)][:1]
+    shared = [g for g in grid if g[2:] == ("shared",)][:1]
+    return [g for i, g in enumerate(grid) if i < 2 or g in rate + shared]
+
 
 #: A rotation of each map the scene does not use (Euler degrees, X then Y then Z).
 ROTATION = (30.0, 110.0, 0.0)
@@ -261,8 +274,7 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
     covered = ref.vbuffer.alpha > 0
     refs = [ref.frame(L) for _, L in lights]
     albedo = np.ascontiguousarray(mesh.albedo)
-    for K, N, *shared in [g for i, g in enumerate(grid)
-                          if not quick or i < 2 or isinstance(g[1], float) or len(g) > 2]:
+    for K, N, *shared in _quick(grid) if quick else grid:
         for weights in ("float32", "float16"):
             if weights == "float16" and (K, N) != grid[min(1, len(grid) - 1)] and not shared:
                 continue  # float16 weights at one (K, N) per case, and when shared
@@ -274,7 +286,8 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
                          error=N if rate else None,
                          share_channels=shared == ["shared"],
                          basis="float16" if shared else "float32",
-                         **({"max_iterations": GLOSSY_ITERATIONS} if G else {}))
+                         **({"max_iterations": QUICK_ITERATIONS if quick
+                             else GLOSSY_ITERATIONS} if G else {}))
             if shared:
                 weights += ", shared f16 basis" if shared[0] == "shared" else f", {shared[0]}"
             fit_s = time.perf_counter() - t0
