@@ -99,9 +99,9 @@ def _combine_channels(rows, products, out):
     return bad
 
 
-def _shade_rows(rows, light, albedo, out):
+def _shade_rows(rows, light, albedo, out, slots=False):
     return rows.shade(np.ascontiguousarray(light, np.float64),
-                      np.ascontiguousarray(albedo, np.float32), out)
+                      np.ascontiguousarray(albedo, np.float32), out, slots)
 
 
 class _Compressed:
@@ -171,7 +171,7 @@ class CpcaVectorKind(_Compressed, TransferKind):
 
     def shade_slots(self, data: CpcaRows, light: np.ndarray, albedo: np.ndarray,
                     out: np.ndarray) -> int:
-        return data.shade(np.ascontiguousarray(light, np.float64), albedo, out, slots=True)
+        return _shade_rows(data, light, albedo, out, slots=True)
 
     def features(self, coeffs: CpcaRows) -> NDArray[np.float64]:
         return self.vector_kind.features(self.decompress(coeffs))
