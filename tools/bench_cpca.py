@@ -5,7 +5,8 @@ glossy bunny (coloured glossy matrices, interreflected order 5), each compressed
 few (K, N): transfer memory against the uncompressed transfer, the fit's time, the
 rendered-radiance error relative to the uncompressed render under lightings the fit never
 saw (the fit uses no lighting at all: both shipped environment maps and a rotation of
-each), and the shading time paired run by run against the uncompressed kernel (for
+each; glossy matrices are fitted in the default radiance metric, which weights them by
+the scene's materials), and the shading time paired run by run against the uncompressed kernel (for
 glossy: the transferred-radiance stage and the whole frame), with the cost model (bytes
 read and multiply-adds per vertex per frame) beside it. Also prints the README table.
 """
@@ -30,7 +31,8 @@ CASES = (("bunny.toml", "bunny diffuse",
            (128, 12, "f16 basis"), (128, 11, "f16 basis"), (96, 0.012, "f16 basis"),
            (128, 0.012, "f16 basis"))),
          ("bunny_glossy.toml", "bunny glossy",
-          ((64, 8), (32, 4), (128, 8, "shared"), (128, 10, "shared"), (160, 8, "shared"))))
+          ((64, 8), (32, 4), (128, 8, "shared"), (96, 8, "shared"), (128, 10, "shared"),
+           (160, 8, "shared"))))
 
 #: The refit/assign rounds of a glossy fit (``--max-iterations``): a fit of the 1875- or
 #: 625-float matrix rows to convergence takes 5 to 20 minutes on the shared machine; the
@@ -74,9 +76,12 @@ def _error(img, ref, covered):
 
 
 def _cost(c, kind, V, C, G):
-    """Bytes read and multiply-adds per vertex per frame, compressed (amortising the
+    """Bytes read (glossy: also each tile lane's output offset, 8 B, and the tiles'
+    padding) and multiply-adds per vertex per frame, compressed (amortising the
     per-cluster products over the vertices) and uncompressed, for the rows compressed:
     the diffuse vector rows, or the glossy matrices."""
+    from prt.kinds import registry
+
     rows = c.matrix if G else c
     n = G if G else V
     K, N = rows.clusters, rows.components
@@ -84,15 +89,17 @@ def _cost(c, kind, V, C, G):
     outputs = 3 * C if G else 3  # transferred radiance (C, 3), or radiance (3,)
     wbytes = 4  # the weights as the kernel reads them: float32, decoded once at load
     per_cluster = K * (N + 1) * (D * 4) / n  # reading means and components, amortised
-    per = getattr(c, "rows_per_vertex", 1) if G else 1  # 3: a row per channel (shared)
     plain = C * C * 3 if G else D  # M L: C*C multiply-adds per channel
+    if G:  # the packed tiles: weights (padding lanes too), each lane's output offset
+        rows = registry.get(c.kind).pack(c).matrix
+        per_row = (rows.tiled.weights.nbytes + rows.offsets.nbytes
+                   + rows.tiled.cluster.nbytes) / n
+    else:  # a diffuse frame reads the tiles in slot order (a cluster per 32 rows)
+        per_row = N * wbytes
     # the diffuse kinds also read the albedo and write the radiance: 24 B per vertex
     return {"bytes_plain": (C * C * kind.channels if G else D) * 4 + (0 if G else 24),
             "macs_plain": plain,
-            # glossy: each row's cluster (int32); a diffuse frame reads the tiles in
-            # slot order (a cluster per 32 rows, no output index)
-            "bytes_cpca": per * ((4 if G else 0) + N * wbytes) + per_cluster
-                          + (0 if G else 24),
+            "bytes_cpca": per_row + per_cluster + (0 if G else 24),
             "macs_cpca": N * outputs + K * (N + 1) * (3 * C * C if G else D) / n}
 
 
@@ -285,7 +292,7 @@ def _case(rep, scene, label, grid, quick, repeat, size, table):
             c = compress(T, kind, K, None if rate else N, seed=0, weights=weights,
                          error=N if rate else None,
                          share_channels=shared == ["shared"],
-                         basis="float16" if shared else "float32",
+                         basis="float16" if shared else "float32", albedo=mesh.albedo,
                          **({"max_iterations": QUICK_ITERATIONS if quick
                              else GLOSSY_ITERATIONS} if G else {}))
             if shared:

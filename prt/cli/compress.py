@@ -61,6 +61,11 @@ def register(subparsers: Subparsers) -> argparse.ArgumentParser:
                    help="per-channel glossy matrices (interreflected glossy): one mean and "
                         "basis per cluster for all three channels, each channel's matrix "
                         "its own row (a third of the bases' memory)")
+    p.add_argument("--metric", choices=("radiance", "transfer"), default="radiance",
+                   help="the error the fit minimises: radiance (default), the shaded "
+                        "radiance's, which weights a glossy matrix's outputs by the "
+                        "material's BRDF per SH band (vector transfer: the same as "
+                        "transfer); transfer, the plain squared error of the rows")
     p.set_defaults(func=run)
     return p
 
@@ -75,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
                                args.float16, quiet, args.error,
                                basis="float16" if args.float16_basis else "float32",
                                share_channels=args.share_channels,
-                               max_iterations=args.max_iterations)
+                               max_iterations=args.max_iterations, metric=args.metric)
     transferfile.save(out, compressed)
     if not quiet:
         print(f"prt compress: {cpca.summary(data, compressed)} -> {out}")

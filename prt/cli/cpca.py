@@ -12,11 +12,13 @@ if TYPE_CHECKING:  # for the annotations only: the command imports lazily
 
 def compress(data: TransferData, clusters: int, components: int | None, seed: int,
              float16: bool, quiet: bool, error: float | None = None, basis: str = "float32",
-             share_channels: bool = False, max_iterations: int = 100) -> TransferData:
+             share_channels: bool = False, max_iterations: int = 100,
+             metric: str = "radiance") -> TransferData:
     """``data`` (:class:`prt.io.transferfile.TransferData`) with its transfer compressed
     (N ``components`` per cluster, or variable rate to the relative RMS ``error``), a
     tqdm bar showing the iterations and the squared error; ``basis``,
-    ``share_channels`` and ``max_iterations`` as :func:`prt.compress.transfer.compress`."""
+    ``share_channels``, ``max_iterations`` and ``metric`` as
+    :func:`prt.compress.transfer.compress`."""
     from tqdm import tqdm
 
     from prt.compress.transfer import check, compress_data
@@ -34,7 +36,7 @@ def compress(data: TransferData, clusters: int, components: int | None, seed: in
         return compress_data(data, clusters, components, seed=seed,
                              weights="float16" if float16 else "float32", progress=progress,
                              error=error, basis=basis, share_channels=share_channels,
-                             max_iterations=max_iterations)
+                             max_iterations=max_iterations, metric=metric)
     finally:
         bar.close()
 

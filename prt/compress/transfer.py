@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from prt.compress import cpca
 from prt.errors import ParamError, PrtError
@@ -26,11 +27,13 @@ from prt.kinds.cpca import (
     is_compressed,
     symmetric_rows,
 )
-from prt.kinds.glossy import GlossyKind
+from prt.kinds.glossy import GlossyKind, brdf_band_energy
 from prt.kinds.vector import VectorKind
 from prt.settings import relative_error
+from prt.sh.layout import order_of
 
-__all__ = ["check", "compress", "compress_data", "row_length", "summary"]
+__all__ = ["METRICS", "check", "compress", "compress_data", "radiance_scale", "row_length",
+           "summary"]
 
 #: Storage types the weights may have.
 WEIGHT_TYPES = ("float32", "float16")
@@ -38,13 +41,49 @@ WEIGHT_TYPES = ("float32", "float16")
 #: Default cap on the refit/assign rounds of one fit (:func:`prt.compress.cpca.fit`).
 MAX_ITERATIONS = 100
 
+#: The norms a fit minimises (``prt compress --metric``; :func:`compress`), the first the
+#: default: ``radiance``, the mean squared error of the radiance shaded from the rows,
+#: over view directions and for lighting whose SH coefficients are uncorrelated with
+#: equal variance (for vector rows the plain norm; for glossy matrices each output
+#: coefficient weighted by the BRDF's energy in its band,
+#: :func:`prt.kinds.glossy.brdf_band_energy`); ``transfer``, the plain (Frobenius) norm
+#: of the rows.
+METRICS = ("radiance", "transfer")
+
+#: Smallest band weight of the radiance metric, relative to the largest: a band the BRDF
+#: does not reach still keeps a (tiny) weight, so that no direction is left unfitted.
+MIN_BAND_WEIGHT = 1e-3
+
+
+def radiance_scale(beta: np.ndarray, C: int, layout: str) -> NDArray[np.float64]:
+    """The per-entry scale s (D,) of the radiance metric of matrix rows: output
+    coefficient i (a matrix's first index, L_T = M L) weighted by sqrt(beta_l(i)), beta
+    (order,) the BRDF's band energies (:func:`prt.kinds.glossy.brdf_band_energy`).
+    ``layout``: ``rows`` (C*C floats (i, j), one channel), ``channels`` (3*C*C, (i, j, c))
+    or ``triangle`` (the C (C + 1) / 2 upper-triangle entries of a symmetric matrix,
+    :func:`prt.kinds.cpca.symmetric_rows`, each standing for (i, j) and (j, i): the mean
+    of their squared weights)."""
+    beta = np.asarray(beta, np.float64)
+    w2 = np.maximum(beta, MIN_BAND_WEIGHT ** 2 * beta.max())
+    w2 = w2[np.repeat(np.arange(beta.size), 2 * np.arange(beta.size) + 1)][:C]
+    if layout == "triangle":
+        i, j = np.triu_indices(C)
+        return np.sqrt(0.5 * (w2[i] + w2[j]))
+    return np.repeat(np.sqrt(w2), C * (3 if layout == "channels" else 1))
+
 
 def _rows(X, base, clusters, components, seed, weights, progress, error=None,
-          basis="float32", max_iterations=MAX_ITERATIONS):
+          basis="float32", max_iterations=MAX_ITERATIONS, scale=None):
+    """The CPCA of rows X; with ``scale`` (D,) > 0 fitted in the metric sum_d s_d^2 x_d^2
+    (the rows X s fitted, the means and components divided by s: orthonormal in that
+    metric, the weights unchanged)."""
     X = np.asarray(X, np.float64).reshape(X.shape[0], -1)
-    fit = cpca.fit(X, clusters, None if error is not None else components, seed=seed,
+    fit = cpca.fit(X if scale is None else X * scale, clusters,
+                   None if error is not None else components, seed=seed,
                    progress=progress, error=error, max_iterations=max_iterations)
-    rows = CpcaRows(base, fit.means.astype(basis), fit.bases.astype(basis),
+    means, bases = (fit.means, fit.bases) if scale is None else \
+        (fit.means / scale, fit.bases / scale)
+    rows = CpcaRows(base, means.astype(basis), bases.astype(basis),
                     fit.cluster, fit.weights.astype(weights), 0.0, 0.0, fit.ranks)
     # the error of what is stored (rounded), against the source rows
     rows.error = float(((X - rows.reconstruct()) ** 2).sum())
@@ -97,7 +136,8 @@ def compress(coeffs: Any, kind: str, clusters: int, components: int | None, seed
              weights: str = "float32", progress: Callable[[int, float], object] | None = None,
              error: float | None = None, basis: str = "float32",
              share_channels: bool = False,
-             max_iterations: int = MAX_ITERATIONS) -> CpcaRows | CpcaGlossy:
+             max_iterations: int = MAX_ITERATIONS, metric: str = METRICS[0],
+             albedo: Any = None) -> CpcaRows | CpcaGlossy:
     """The compressed form of a transfer.
 
     Parameters
@@ -131,6 +171,14 @@ def compress(coeffs: Any, kind: str, clusters: int, components: int | None, seed
         glossy kinds fit their vector part and their matrices separately); the fit
         stops earlier when its error stops falling. A cap trades error for time: the
         error never rises from round to round, so any cap keeps a valid fit
+    metric : str, the norm the fit minimises (:data:`METRICS`): ``radiance`` (default)
+        weights a glossy matrix's output coefficients by the BRDF's band energy (its
+        vertices' materials: ``specular``, ``exponent``, and ``albedo`` as the diffuse
+        part), ``transfer`` fits the plain rows; vector rows are fitted plainly either
+        way. Either way the stored error is the plain one of the stored rows
+    albedo : (V, 3) array_like, optional, the vertices' diffuse albedo (the transfer
+        file's), for the radiance metric of glossy matrices (default 0: the specular
+        lobe alone)
 
     Returns
     -------
@@ -152,6 +200,8 @@ def compress(coeffs: Any, kind: str, clusters: int, components: int | None, seed
         raise ParamError("share_channels", f"needs a per-channel glossy kind "
                                            f"(glossy_channel), not {kind}")
     check(kind, V, C, clusters, components, error, max_iterations)
+    if metric not in METRICS:
+        raise ParamError("metric", f"must be one of {', '.join(METRICS)}, got {metric!r}")
     rounds = {"max_iterations": int(max_iterations)}
     if not hasattr(coeffs, "matrix"):  # vector transfer
         out = _rows(coeffs, kind, clusters, components, seed, weights, progress, error,
@@ -159,15 +209,25 @@ def compress(coeffs: Any, kind: str, clusters: int, components: int | None, seed
     else:
         source = source.unpack(coeffs, V, C)
         M = np.asarray(source.matrix)
+        layout = "rows" if M.ndim == 3 else "channels"
         if share_channels and M.shape[0]:  # (G, C, C, 3) -> rows (g, c): (3 G, C, C)
-            M = M.transpose(0, 3, 1, 2).reshape(-1, C, C)
+            M, layout = M.transpose(0, 3, 1, 2).reshape(-1, C, C), "rows"
         elif M.ndim == 3 and C > 1 and M.shape[0] and np.array_equal(M, M.transpose(0, 2, 1)):
             # exactly symmetric (shadowed, unshadowed): fit the upper triangles
-            M = symmetric_rows(M)
+            M, layout = symmetric_rows(M), "triangle"
         G = M.shape[0]
         if G:
+            scale = None
+            if metric == "radiance":
+                diffuse = np.zeros((source.specular.shape[0], 3))
+                if albedo is not None:  # matrix row rows[v] belongs to vertex v
+                    at = np.flatnonzero(source.rows >= 0)
+                    diffuse[source.rows[at]] = np.asarray(albedo, np.float64)[at]
+                scale = radiance_scale(brdf_band_energy(diffuse, source.specular,
+                                                        source.exponent, order_of(C)),
+                                       C, layout)
             mat = _rows(M, kind, min(clusters, G), components, seed, weights,
-                        progress, error, basis, **rounds)
+                        progress, error, basis, **rounds, scale=scale)
         else:  # no glossy vertex: nothing to fit
             mat = _empty_rows(kind, C * C * (1 if M.ndim == 3 else 3), components or 0, weights, basis)
         vec = _rows(source.vector, source_vector_name(kind), clusters,
@@ -198,14 +258,16 @@ def compress_data(data: TransferData, clusters: int, components: int | None, see
                   progress: Callable[[int, float], object] | None = None,
                   error: float | None = None, basis: str = "float32",
                   share_channels: bool = False,
-                  max_iterations: int = MAX_ITERATIONS) -> TransferData:
+                  max_iterations: int = MAX_ITERATIONS,
+                  metric: str = METRICS[0]) -> TransferData:
     """A :class:`prt.io.transferfile.TransferData` with its transfer compressed
-    (:func:`compress`); everything else is shared."""
+    (:func:`compress`, the radiance metric with the file's albedo); everything else is
+    shared."""
     if is_compressed(data.kind):
         raise PrtError(f"transfer is already compressed (kind {data.kind}, "
                        f"{_counts(data.coeffs)}): compress the uncompressed file instead")
     out = compress(data.coeffs, data.kind, clusters, components, seed, weights, progress,
-                   error, basis, share_channels, max_iterations)
+                   error, basis, share_channels, max_iterations, metric, data.albedo)
     return dataclasses.replace(data, coeffs=out, kind=out.kind)
 
 

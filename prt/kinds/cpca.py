@@ -5,7 +5,8 @@ decompressing (kinds ``cpca_scalar``, ``cpca_channel``, ``cpca_glossy``,
 Each vertex's transfer, flattened to a row x_v of D floats (D = C for ``scalar``, 3C for
 ``channel`` in (i, c) order; C*C or 3*C*C for a glossy matrix in (i, j[, c]) order), is
 stored as x_v ~ m_k + sum_n w_v,n b_k,n: its cluster k = k(v), the cluster's mean m_k and
-N orthonormal components b_k,n (D,), and its N weights w_v (:class:`CpcaRows`).
+N components b_k,n (D,), orthonormal in the fit's metric, and its N weights w_v
+(:class:`CpcaRows`).
 
 Shading is linear in x, so a frame first applies the lighting L (C, 3) to each cluster's
 mean and components, K (N + 1) products (dot products of length C per channel for vector
@@ -16,15 +17,15 @@ transfer, matrix-vector products for a glossy matrix), and then each vertex need
 for outputs y of E values: E = 3 (vector kinds: then L_o = rho / pi * y,
 :func:`prt.kinds.cpca_kernel.shade3`) or 3C (glossy: the transferred radiance, fed to
 the per-pixel path, :mod:`prt.render.glossy`; :func:`prt.kinds.cpca_kernel.combine`). The
-per-cluster products are float64 sums (vector, rounded to float32) or float32 (glossy, the
-glossy kernel's), the per-vertex sums float32 over the weights, in cluster-sorted tiles
-(:class:`prt.kinds.cpca_kernel.Tiles`) for the vector kinds. A compressed glossy transfer
+per-cluster products are float64 sums (vector, rounded to float32) or float32 (glossy,
+dot products), the per-vertex sums float32 over the weights, in cluster-sorted tiles
+(:class:`prt.kinds.cpca_kernel.Tiles`). A compressed glossy transfer
 (:class:`CpcaGlossy`) compresses the vector part of every vertex and the matrices of the
 glossy vertices separately. The packed form (``pack``, once per load) is the plain one
 with the stacked means and components in the layout of the per-frame products
-(:meth:`CpcaRows.vector_stack` for vector transfer, the glossy kernel's transposed float32
-matrices, :func:`prt.kinds.glossy.packed_matrices`) and the weights in the kernels'
-forms (tiles for vector rows, float32 rows for matrices).
+(:meth:`CpcaRows.vector_stack` for vector transfer, float32 matrices by channel for
+:func:`prt.kinds.cpca_kernel.matrix_products`) and the weights in the kernels' tiles
+(:class:`prt.kinds.cpca_kernel.Tiles`).
 """
 
 from __future__ import annotations
@@ -40,15 +41,14 @@ from numpy.typing import NDArray
 
 from prt.errors import PrtError
 from prt.kinds.base import TransferKind
+from prt.kinds.cpca_kernel import output_offsets
 from prt.kinds.cpca_rows import PREFIX, CpcaRows, names
 from prt.kinds.glossy import (
     GLOSSY,
     GLOSSY_CHANNEL,
     GlossyKind,
     GlossyTransfer,
-    apply_matrices,
     check_glossy_vertices,
-    packed_matrices,
 )
 from prt.kinds.registry import register
 from prt.kinds.vector import CHANNEL, SCALAR, VectorKind
@@ -81,22 +81,6 @@ def full_matrices(rows: np.ndarray) -> NDArray[np.float32]:
     M[:, i, j] = upper
     M[:, j, i] = upper
     return M.astype(np.float32)
-
-
-def _combine_channels(rows, products, out):
-    """out (G, C, 3) from matrices stored one row per channel (rows (3 G, C*C), the
-    basis shared by the channels) and the products (K (N + 1), C, 3) of their stacked
-    means and components with all three channels of the lighting: row (g, c) needs only
-    channel c of its cluster's products, so the kernel sees 3 K clusters of C outputs,
-    (k, c) = 3 k + c. Returns the count of non-finite rows."""
-    K, N = rows.clusters, rows.components
-    C = products.shape[1]
-    P = products.reshape(K, N + 1, C, 3).transpose(0, 3, 1, 2).reshape(3 * K * (N + 1), C)
-    cluster = 3 * rows.cluster + np.tile(np.arange(3, dtype=np.int32), rows.cluster.size // 3)
-    by_channel = np.empty((rows.cluster.size, C), np.float32)
-    bad = rows.combine(P, by_channel, cluster, 3 * K)
-    out[...] = by_channel.reshape(-1, 3, C).transpose(0, 2, 1)
-    return bad
 
 
 def _shade_rows(rows, light, albedo, out, slots=False):
@@ -274,16 +258,19 @@ class CpcaGlossyKind(_Compressed, GlossyKind):
 
     def pack(self, coeffs: CpcaGlossy) -> CpcaGlossy:
         """Both parts' stacked means and components in their per-frame form, once: the
-        vector part's in float64, the matrices' transposed as the glossy kernel streams
-        them (:func:`prt.kinds.glossy.packed_matrices`)."""
+        vector part's in float64, the matrices' as (lanes, K (N + 1) C, C) float32
+        (:func:`prt.kinds.cpca_kernel.matrix_products`); and both parts' weights in
+        tiles (:class:`prt.kinds.cpca_kernel.Tiles`)."""
         self.check(coeffs)
         if coeffs.matrix.stacked is not None:
             return coeffs
+        per, C = coeffs.rows_per_vertex, coeffs.vector.shape[1]
+        t = coeffs.matrix.frame_tiles(per)
         return dataclasses.replace(
             coeffs, vector=CPCA_KINDS[self.vector_kind.name].pack(coeffs.vector),
-            matrix=dataclasses.replace(coeffs.matrix,
-                                       stacked=self._packed_stack(coeffs),
-                                       decoded=coeffs.matrix.frame_weights()))
+            matrix=dataclasses.replace(coeffs.matrix, stacked=self._packed_stack(coeffs),
+                                       tiled=t,
+                                       offsets=output_offsets(t.dest, 3 * C // per, per)))
 
     def _symmetric(self, coeffs):
         """Whether the matrix rows of ``coeffs`` are the upper triangles of symmetric
@@ -292,31 +279,31 @@ class CpcaGlossyKind(_Compressed, GlossyKind):
         return self.channels == 1 and D == C * (C + 1) // 2 and D != C * C
 
     def _packed_stack(self, coeffs):
+        """The stacked means and components (lanes, K (N + 1) C, C) float32, rows (m, i)
+        and columns j of each matrix, lane c its channel c (three lanes for rows of
+        (i, j, c), one when the channels share a matrix)."""
         rows, C = coeffs.matrix, coeffs.vector.shape[1]
+        X = rows.stack()
         if self._symmetric(coeffs):
-            return packed_matrices(full_matrices(rows.stack()))
-        lanes = rows.means.shape[1] // (C * C)  # 3: a row of (i, j, c), else one channel
-        return packed_matrices(rows.stack().reshape((-1, C, C, 3)[:3 + (lanes > 1)]))
+            return full_matrices(X).reshape(1, -1, C)
+        if X.shape[1] == C * C:  # one channel per row (glossy, or --share-channels)
+            return np.ascontiguousarray(X.reshape(1, -1, C))
+        return np.ascontiguousarray(X.reshape(-1, C, C, 3).transpose(3, 0, 1, 2)
+                                    .reshape(3, -1, C))
 
     def transferred(self, data: CpcaGlossy, light: np.ndarray,
                     out: np.ndarray | None = None) -> NDArray[np.float32]:
         """(G, C, 3) float32 transferred radiance: each cluster's mean and components
-        times the lighting (K (N + 1) matrix-vector products by the glossy kind's
-        kernel), then N multiply-adds per output for each glossy vertex."""
+        times the lighting (K (N + 1) matrix-vector products),
+        then N multiply-adds per output for each glossy vertex
+        (:meth:`prt.kinds.cpca_rows.CpcaRows.combine`)."""
         light = np.ascontiguousarray(light, np.float64)
         rows = data.matrix
         C, per = light.shape[0], data.rows_per_vertex
         G = rows.cluster.shape[0] // per
         out = np.empty((G, C, 3), np.float32) if out is None else out
-        P = rows.stacked if rows.stacked is not None else self._packed_stack(data)
-        products = np.empty((P.shape[0], C, 3), np.float32)
-        bad = apply_matrices(P, light, products)
-        if per == 1:
-            bad = bad or rows.combine(products.reshape(P.shape[0], C * 3),
-                                      out.reshape(G, C * 3))
-        else:
-            bad = bad or _combine_channels(rows, products, out)
-        if bad:
+        S = rows.stacked if rows.stacked is not None else self._packed_stack(data)
+        if rows.combine(S, light, out, per):
             raise PrtError("compressed glossy transfer produced NaN/Inf (corrupt transfer "
                            "file?)")
         return out

@@ -21,10 +21,16 @@ the kernel's time (README, *Compressed transfer*).
 Variable rate (``prt compress --error``) runs each tile to its cluster's own rank n_k,
 so fewer stored weights are also less work.
 
-The glossy transferred radiance (:func:`combine`, 3C outputs per row) keeps the rows in
-file order: each output one float32 dot product of length N, which measured 1.7x faster
-there than the tiles (whose scattered writes of 3C values per row outweigh the broadcast
-products). Against the uncompressed kernels: README, *Compressed transfer*. The float32
+The glossy transferred radiance (:func:`combine`: E = 3C outputs per row, or C per
+channel row of ``--share-channels``, whose rows are tiled by (cluster, channel)) reads
+the same tiles: per tile, :data:`OUTPUTS` outputs at a time are accumulated over its
+TILE lanes (OUTPUTS x TILE float32 in registers across the components) and written to
+their rows' places in the (G, C, 3) transferred radiance. This measured ~2x as fast
+(one thread, same run) as rows in file order with one float32 dot product of length N
+per output, and needs no (3G, C) buffer and transpose for channel rows. Its per-frame
+products are float32 matrix products of the stacked means and components with the
+lighting (:func:`matrix_products`). Against the uncompressed kernels: README,
+*Compressed transfer*. The float32
 rounding (about N 2^-24 relative to the terms) is four orders of magnitude below the
 compression error (~1e-3 relative); the sums are reassociated
 (:data:`prt._jit.pjit_reassoc`) so that they vectorise, and have no second form to agree
@@ -36,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import prange
+from numpy.typing import NDArray
 
 from prt._jit import jit, pjit_reassoc
 
@@ -48,11 +55,12 @@ TILE = 32
 #: vertices of float32 albedo and radiance: 768 KiB, within L2).
 WINDOW = 1 << 15
 
-#: Tiles per parallel task of :func:`shade3`.
+#: Tiles per parallel task of :func:`shade3` and :func:`combine`.
 _TASK = 32
 
-#: Rows per parallel task of :func:`combine`.
-_ROWS_PER_TASK = 1024
+#: Outputs per tile that :func:`combine` accumulates at once (4 x TILE float32: 16 AVX2
+#: registers); in development 4 measured a little faster than 2, and 1 half as fast.
+OUTPUTS = 4
 
 
 
@@ -198,42 +206,116 @@ def finite(x: float) -> bool:
     return math.isfinite(x)
 
 
-def frame_products(P: np.ndarray, K: int, N: int) -> tuple[np.ndarray, np.ndarray]:
-    """The glossy kernel's layout of the per-frame products P (K (N + 1), E), each
-    cluster's mean's then its components': (P0 (K, E), PN (K, E, N)) float32."""
-    P = np.asarray(P).reshape(K, N + 1, -1)
-    return (np.ascontiguousarray(P[:, 0], np.float32),
-            np.ascontiguousarray(P[:, 1:].transpose(0, 2, 1), np.float32))
+@pjit_reassoc
+def matrix_products(S: np.ndarray, L: np.ndarray, out: np.ndarray) -> None:
+    """The glossy per-frame products out[m, i, c] = sum_j M_m[i, j(, c)] L[j, c] of the
+    stacked means and components M_m (C, C) or (C, C, 3), float32 dot products.
+
+    S (lanes, M C, C) float32, lane c holding channel c of every matrix, rows (m, i),
+    one lane when the three channels share the matrix (``pack`` of the compressed glossy
+    kinds); L (C, 3) float64; out (M, C, 3) float32. A numba loop, not BLAS: OpenBLAS's
+    threads, spinning after the product, took the cores from :func:`combine`'s right
+    after it (a frame's M L went from 1.7 ms to 8 ms in development)."""
+    R, C = S.shape[1], S.shape[2]
+    lanes = S.shape[0]
+    L32 = np.empty((3, C), np.float32)
+    for j in range(C):
+        for c in range(3):
+            L32[c, j] = L[j, c]
+    flat = out.reshape(R, 3)
+    for r in prange(R):
+        # the three channels' sums side by side over j (one load of a shared row per j):
+        # 30% faster than three dot products in development
+        y0, y1, y2 = np.float32(0.0), np.float32(0.0), np.float32(0.0)
+        if lanes == 1:
+            for j in range(C):
+                s = S[0, r, j]
+                y0 += s * L32[0, j]
+                y1 += s * L32[1, j]
+                y2 += s * L32[2, j]
+        else:
+            for j in range(C):
+                y0 += S[0, r, j] * L32[0, j]
+                y1 += S[1, r, j] * L32[1, j]
+                y2 += S[2, r, j] * L32[2, j]
+        flat[r, 0] = y0
+        flat[r, 1] = y1
+        flat[r, 2] = y2
+
+
+def frame_products(P: np.ndarray, K: int, N: int, per: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The layout :func:`combine` reads of the per-frame products P (K (N + 1), E per),
+    each cluster's mean's then its components' (a product's E per values in (e, c)
+    order, c the row of a vertex's ``per`` rows it serves): (P0 (K per, E),
+    PN (K per, N, E)) float32, row k per + c for cluster k and channel row c."""
+    P = np.asarray(P).reshape(K, N + 1, -1, per).transpose(0, 3, 1, 2)
+    E = P.shape[3]
+    return (np.ascontiguousarray(P[:, :, 0].reshape(K * per, E), np.float32),
+            np.ascontiguousarray(P[:, :, 1:].reshape(K * per, N, E), np.float32))
+
+
+def output_offsets(dest: np.ndarray, E: int, per: int = 1) -> NDArray[np.int64]:
+    """(T, TILE) int64: each lane's first output in the flat (G E per) transferred
+    radiance that :func:`combine` writes, from the tiles' rows ``dest`` (row r = per g + c
+    starts at g E per + c), -1 for padding. Made once per load: a division per lane in
+    the kernel cost it a third of its time."""
+    g = dest // per
+    return np.where(dest < 0, -1, g.astype(np.int64) * (E * per) + (dest - g * per))
 
 
 @pjit_reassoc
-def combine(cluster: np.ndarray, W: np.ndarray, P0: np.ndarray, PN: np.ndarray,
-            out: np.ndarray) -> int:
-    """out[r, e] = P0[k, e] + sum_n W[r, n] PN[k, e, n], k = cluster[r], in float32: the
-    glossy transferred radiance (E = 3C outputs per row, or C per channel row).
+def combine(tc: np.ndarray, lanes: np.ndarray, W: np.ndarray, ranks: np.ndarray,
+            P0: np.ndarray, PN: np.ndarray, per: int, out: np.ndarray) -> int:
+    """out[g E per + e per + c] = P0[q, e] + sum_{n < ranks[k]} w[r, n] PN[q, n, e] for
+    row r = per g + c of cluster k, q = per k + c, in float32: the glossy transferred
+    radiance (per = 1: a row's E = 3C outputs; per = 3: the three channel rows of
+    ``--share-channels``, C outputs each, interleaved in the vertex's (C, 3)).
 
-    Rows in file order, each output one contiguous float32 dot product of length N over
-    the row's weights (vectorised by reassociation). For E = 75 this measured 1.7x faster
-    (one thread, same run) than the vector kinds' tiles (:func:`shade3`'s layout), whose
-    scattered writes of E values per row outweigh the broadcast products here.
-
-    cluster (R,) int32; W (R, N) float32, C-contiguous (decoded from float16 once by
-    ``pack``); P0 (K, E), PN (K, E, N) float32 (:func:`frame_products`); out (R, E)
-    float32. Returns the count of rows with a non-finite result.
+    tc (T,) int32, W (T, N, TILE) float32: the :class:`Tiles` of the rows with clusters
+    per k + c (each tile one q); lanes (T, TILE) int64 their :func:`output_offsets`;
+    ranks (K,) int32; P0 (K per, E), PN (K per, N, E) float32 (:func:`frame_products`);
+    out (G E per,) float32. Returns the count of rows with a non-finite result (a row
+    whose outputs sum beyond the float32 range counts too).
     """
-    R, N, E = W.shape[0], W.shape[1], P0.shape[1]
-    n_blocks = (R + _ROWS_PER_TASK - 1) // _ROWS_PER_TASK
-    bad = np.zeros(n_blocks, np.int64)
-    for blk in prange(n_blocks):
-        for r in range(blk * _ROWS_PER_TASK, min(R, (blk + 1) * _ROWS_PER_TASK)):
-            k = cluster[r]
-            ok = True
-            for e in range(E):
-                y = P0[k, e]
-                for n in range(N):
-                    y += W[r, n] * PN[k, e, n]
-                out[r, e] = y
-                ok = ok and finite(y)
-            if not ok:
-                bad[blk] += 1
+    T, E = W.shape[0], P0.shape[1]
+    n_tasks = (T + _TASK - 1) // _TASK
+    bad = np.zeros(n_tasks, np.int64)
+    for task in prange(n_tasks):
+        acc = np.empty((OUTPUTS, TILE), np.float32)
+        check = np.empty(TILE, np.float32)
+        for t in range(task * _TASK, min(T, (task + 1) * _TASK)):
+            q = tc[t]
+            n_k = ranks[q // per]
+            for j in range(TILE):
+                check[j] = 0.0
+            for e0 in range(0, E, OUTPUTS):
+                # the last group repeats output E - 1 (written twice, the same value)
+                e1, e2, e3 = min(e0 + 1, E - 1), min(e0 + 2, E - 1), min(e0 + 3, E - 1)
+                a0, a1, a2, a3 = P0[q, e0], P0[q, e1], P0[q, e2], P0[q, e3]
+                for j in range(TILE):
+                    acc[0, j] = a0
+                    acc[1, j] = a1
+                    acc[2, j] = a2
+                    acc[3, j] = a3
+                for n in range(n_k):
+                    p0, p1, p2, p3 = PN[q, n, e0], PN[q, n, e1], PN[q, n, e2], PN[q, n, e3]
+                    for j in range(TILE):
+                        w = W[t, n, j]
+                        acc[0, j] += w * p0
+                        acc[1, j] += w * p1
+                        acc[2, j] += w * p2
+                        acc[3, j] += w * p3
+                for j in range(TILE):  # NaN and Inf survive the sum: one test per row
+                    check[j] += acc[0, j] + acc[1, j] + acc[2, j] + acc[3, j]
+                for j in range(TILE):
+                    o = lanes[t, j]
+                    if o < 0:
+                        break  # padding, only after the tile's rows
+                    out[o + e0 * per] = acc[0, j]
+                    out[o + e1 * per] = acc[1, j]
+                    out[o + e2 * per] = acc[2, j]
+                    out[o + e3 * per] = acc[3, j]
+            for j in range(TILE):
+                if lanes[t, j] >= 0 and not finite(check[j]):
+                    bad[task] += 1
     return bad.sum()

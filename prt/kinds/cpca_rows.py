@@ -17,6 +17,8 @@ from prt.kinds.cpca_kernel import (
     Tiles,
     combine,
     frame_products,
+    matrix_products,
+    output_offsets,
     shade3,
     tiles,
     vector_products,
@@ -62,7 +64,9 @@ class CpcaRows:
     base : str, the source kind (``scalar`` or ``channel`` for vector transfer; the
         glossy kind's name for matrices)
     means : (K, D) float32 or float16, cluster means
-    bases : (K, N, D) of the means' type, orthonormal components per cluster (float16:
+    bases : (K, N, D) of the means' type, components per cluster, orthonormal in the
+        fit's metric (plainly, or for glossy matrices fitted in the radiance metric
+        after scaling by :func:`prt.compress.transfer.radiance_scale`; float16:
         orthonormal to its rounding, ~1e-3; the stored error is that of the rounded form)
     cluster : (V,) int32 in [0, K)
     weights : (V, N) float32 or float16
@@ -92,13 +96,15 @@ class CpcaRows:
     #: rows, the glossy kind's form of :meth:`stack` for matrix rows), made once by the
     #: kind's ``pack``; None in the plain form (then made per call)
     stacked: np.ndarray | None = None
-    #: the weights as the vector kinds' kernel reads them
-    #: (:class:`prt.kinds.cpca_kernel.Tiles`: sorted by cluster, float32, decoded from
-    #: float16 once), made by ``pack``; None in the plain form (then made per call)
+    #: the weights as the kernels read them (:class:`prt.kinds.cpca_kernel.Tiles`:
+    #: sorted by cluster, or for the channel rows of ``--share-channels`` by (cluster,
+    #: channel), float32, decoded from float16 once), made by ``pack``; None in the
+    #: plain form (then made per call)
     tiled: Tiles | None = None
-    #: the weights as the glossy kernel reads them, (R, N) float32 (decoded from float16
-    #: once), made by ``pack``; None in the plain form (then made per call)
-    decoded: np.ndarray | None = None
+    #: for matrix rows, the tiles' lanes' places in the transferred radiance
+    #: (:func:`prt.kinds.cpca_kernel.output_offsets`), made by ``pack``; None in the
+    #: plain form (then made per call)
+    offsets: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.ranks is None and np.ndim(self.bases) == 3:
@@ -248,29 +254,36 @@ class CpcaRows:
         X = self.stack().astype(np.float64)
         return np.ascontiguousarray(X.reshape(X.shape[0], C, -1).transpose(2, 1, 0))
 
-    def frame_tiles(self) -> Tiles:
-        """The weights as :meth:`shade` reads them (:attr:`tiled`, else made now)."""
-        return self.tiled if self.tiled is not None else tiles(self.cluster, self.weights)
+    def frame_tiles(self, per: int = 1) -> Tiles:
+        """The weights as the kernels read them (:attr:`tiled`, else made now). With
+        ``per`` > 1 the rows are each vertex's ``per`` channel rows (row per g + c), tiled
+        by (cluster, channel) q = per k + c, as :func:`prt.kinds.cpca_kernel.combine`
+        reads them."""
+        if self.tiled is not None:
+            return self.tiled
+        cluster = self.cluster.astype(np.int64)
+        if per > 1:
+            cluster = cluster * per + np.arange(cluster.size) % per
+        return tiles(cluster, self.weights)
 
-    def frame_weights(self) -> np.ndarray:
-        """The weights as :meth:`combine` reads them (:attr:`decoded`, else made now)."""
-        if self.decoded is not None:
-            return self.decoded
-        return np.ascontiguousarray(self.weights, np.float32)
-
-    def combine(self, P: np.ndarray, out: np.ndarray, cluster: np.ndarray | None = None,
-                K: int | None = None) -> int:
-        """out (R, E) float32: per row P_k,0 + sum_n w_r,n P_k,n from the products
-        P (K (N + 1), E) of the stacked rows (:meth:`stack`) with the lighting, float32
-        dot products (:func:`prt.kinds.cpca_kernel.combine`); ``cluster`` and K override
-        the rows' own (the per-channel clusters of ``--share-channels``). Returns the
-        count of rows with a non-finite result."""
-        K = self.clusters if K is None else K
+    def combine(self, S: np.ndarray, light: np.ndarray, out: np.ndarray, per: int = 1) -> int:
+        """out (G, C, 3) float32, the transferred radiance of matrix rows: the products
+        of the stacked means and components S (:func:`prt.kinds.cpca_kernel.matrix_products`)
+        with the lighting L (C, 3) float64, then for each of a vertex's ``per`` rows
+        (R = per G; 3 for the channel rows of ``--share-channels``, which take their
+        channel of their cluster's (C, 3) products) P_k,0 + sum_n w_r,n P_k,n in float32
+        (:func:`prt.kinds.cpca_kernel.combine`). Returns the count of rows with a
+        non-finite result."""
         if not out.shape[0]:
             return 0
-        return int(combine(self.cluster if cluster is None else cluster,
-                           self.frame_weights(),
-                           *frame_products(P, K, self.components), out))
+        K, N = self.clusters, self.components
+        C = light.shape[0]
+        products = np.empty((K * (N + 1), C, 3), np.float32)
+        matrix_products(S, light, products)
+        t = self.frame_tiles(per)
+        lanes = self.offsets if self.offsets is not None else output_offsets(t.dest, 3 * C // per, per)
+        return int(combine(t.cluster, lanes, t.weights, self.ranks,
+                           *frame_products(products, K, N, per), per, out.reshape(-1)))
 
     def shade(self, light: np.ndarray, albedo: np.ndarray, out: np.ndarray,
               slots: bool = False) -> int:

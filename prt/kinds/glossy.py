@@ -179,6 +179,43 @@ def brdf_coefficients(normals: ArrayLike, view: ArrayLike, diffuse: ArrayLike, s
     return out
 
 
+#: View angles of :func:`brdf_band_energy`: cos theta at the midpoints of this many equal
+#: steps in (0, 1], i.e. view directions uniform in solid angle over the hemisphere.
+BAND_ENERGY_ANGLES = 64
+
+
+def brdf_band_energy(diffuse: ArrayLike, specular: ArrayLike, exponent: ArrayLike,
+                     order: int) -> NDArray[np.float64]:
+    """Per band l < order, the mean squared BRDF coefficient (1 / (2l + 1)) sum_m b_lm^2
+    of :func:`brdf_coefficients`, averaged over the rows (vertices), the three channels
+    and view directions uniform over the hemisphere about the normal.
+
+    By the rotation invariance of each band this is the same for every normal, and it is
+    what an error e in the transferred radiance L_T costs in outgoing radiance: averaged
+    over views (and the frame about the normal), the squared error of sum_i e_i b_i is
+    sum_i beta_l(i) e_i^2. diffuse, specular (G, 3); exponent (G,); returns (order,)
+    float64 (zeros for G = 0).
+    """
+    materials = np.concatenate([np.asarray(diffuse, np.float64).reshape(-1, 3),
+                                np.asarray(specular, np.float64).reshape(-1, 3),
+                                np.asarray(exponent, np.float64).reshape(-1, 1)], axis=1)
+    out = np.zeros(order)
+    if not materials.shape[0]:
+        return out
+    unique, counts = np.unique(materials, axis=0, return_counts=True)  # a few materials
+    A = BAND_ENERGY_ANGLES
+    ct = (np.arange(A) + 0.5) / A
+    view = np.stack([np.sqrt(1.0 - ct * ct), np.zeros(A), ct], axis=1)
+    n = np.tile([0.0, 0.0, 1.0], (A, 1))
+    band = np.repeat(np.arange(order), 2 * np.arange(order) + 1)
+    for (d0, d1, d2, s0, s1, s2, e), count in zip(unique, counts, strict=True):
+        b = brdf_coefficients(n, view, np.tile([d0, d1, d2], (A, 1)),
+                              np.tile([s0, s1, s2], (A, 1)), np.full(A, e), order)
+        sq = (b * b).mean(axis=(0, 2))  # (C,): over views and channels
+        out += count * np.bincount(band, sq, order) / (2 * np.arange(order) + 1)
+    return out / materials.shape[0]
+
+
 class GlossyVertices(Protocol):
     """The per-vertex glossy attributes a glossy transfer carries, plain or compressed
     (:class:`GlossyTransfer`, :class:`prt.kinds.cpca.CpcaGlossy`)."""

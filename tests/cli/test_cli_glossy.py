@@ -153,3 +153,30 @@ def test_compress_storage_flags_through_the_cli(folder, capsys):
     err = capsys.readouterr().err.strip()
     assert "--share-channels needs" in err and "glossy_channel" in err and "\n" not in err
     assert not bad.exists()
+
+
+def test_compress_metric_through_the_cli(folder, capsys):
+    """``--metric radiance`` is the default and weights the matrices' outputs by the
+    file's materials (a different fit from ``--metric transfer``, whose bases are
+    orthonormal plainly); the vector part is the same either way."""
+    d = folder
+    fits = {}
+    for name, flags in (("default", []), ("radiance", ["--metric", "radiance"]),
+                        ("transfer", ["--metric", "transfer"])):
+        t = d / f"glossy_{name}.npz"
+        assert main(["compress", str(d / "glossy.npz"), "-o", str(t), "--clusters", "6",
+                     "--components", "4", "-q", *flags]) == 0
+        fits[name] = transferfile.load(t).coeffs
+    assert np.array_equal(fits["default"].matrix.bases, fits["radiance"].matrix.bases)
+    assert not np.allclose(fits["radiance"].matrix.bases, fits["transfer"].matrix.bases)
+    B = fits["transfer"].matrix.bases[0].astype(np.float64)
+    np.testing.assert_allclose(B @ B.T, np.eye(4), atol=1e-5)
+    assert np.array_equal(fits["radiance"].vector.bases, fits["transfer"].vector.bases)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:  # argparse's usage error, exit 2
+        main(["compress", str(d / "glossy.npz"), "-o", str(d / "x.npz"), "--clusters", "6",
+              "--components", "4", "--metric", "lighting"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--metric" in err[-1] and "lighting" in err[-1]
+    assert not (d / "x.npz").exists()

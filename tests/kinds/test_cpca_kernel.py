@@ -10,6 +10,8 @@ from prt.kinds.cpca_kernel import (
     WINDOW,
     combine,
     frame_products,
+    matrix_products,
+    output_offsets,
     shade3,
     tiles,
     vector_products,
@@ -47,22 +49,15 @@ def test_tiles_hold_every_row_once_in_one_cluster_per_tile(R, rng):
 
 
 def test_kernels_equal_numpy_over_many_tasks_and_windows(rng):
-    """The vector kinds' shade3 over tiles (variable ranks) and the glossy combine over
-    rows in file order, against numpy; R spans several windows and many parallel tasks."""
-    R, K, N, E = 2 * WINDOW + 123, 7, 6, 5
+    """The vector kinds' shade3 and the glossy combine over tiles (variable ranks),
+    against numpy; R spans several windows and many parallel tasks."""
+    R, K, N = 2 * WINDOW + 123, 7, 6
     cluster, W = _rows(rng, R, K, N)
     ranks = rng.integers(0, N + 1, K).astype(np.int32)
     W[np.arange(N)[None, :] >= ranks[cluster][:, None]] = 0.0  # a variable-rate file's zeros
     t = tiles(cluster, W)
-    P = rng.normal(size=(K * (N + 1), E))
-    P0, PN = frame_products(P, K, N)  # (K, E), (K, E, N)
-    want = P0[cluster].astype(np.float64) + np.einsum("rn,ren->re", W, PN[cluster])
-    out = np.empty((R, E), np.float32)
-    assert combine(cluster, W, P0, PN, out) == 0
-    np.testing.assert_allclose(out, want, rtol=1e-5, atol=1e-5)
-    W2 = W.copy()
-    W2[[3, 60000], 0] = [np.nan, np.inf]
-    assert combine(cluster, W2, P0, PN, out) == 2
+    for E in (5, 75, 2):  # a tail group of OUTPUTS, the glossy width, fewer than OUTPUTS
+        _check_combine(rng, cluster, W, ranks, K, N, E)
     # the vector kinds: albedo times the products of the lighting over pi
     C = 4
     L = rng.normal(size=(C, 3))
@@ -82,6 +77,60 @@ def test_kernels_equal_numpy_over_many_tasks_and_windows(rng):
     # a NaN or Inf weight or albedo is counted, once per row
     albedo[[5, 9000], 1] = [np.nan, np.inf]
     assert shade3(t.cluster, t.dest, t.weights, ranks, Q0, QN, albedo, rad) == 2
+
+
+def _check_combine(rng, cluster, W, ranks, K, N, E):
+    """combine over the tiles of rows (per 1) and of channel rows (per 3, tiled by
+    (cluster, channel)) against numpy, variable ranks, and its count of bad rows."""
+    R = cluster.size
+    # rows: out[r] = P0[k] + sum_{n < ranks[k]} w[r, n] PN[k, n]
+    P = rng.normal(size=(K * (N + 1), E))
+    P0, PN = frame_products(P, K, N)  # (K, E), (K, N, E)
+    want = P0[cluster].astype(np.float64) + np.einsum("rn,rne->re", W, PN[cluster])
+    t = tiles(cluster, W)
+    out = np.full((R, E), np.nan, np.float32)
+    lanes = output_offsets(t.dest, E)
+    assert combine(t.cluster, lanes, t.weights, ranks, P0, PN, 1, out.reshape(-1)) == 0
+    np.testing.assert_allclose(out, want, rtol=1e-5, atol=1e-5)
+    W2 = W.copy()
+    W2[[3, 60000], 0] = [np.nan, np.inf]
+    t2 = tiles(cluster, W2)
+    assert combine(t2.cluster, output_offsets(t2.dest, E), t2.weights, ranks, P0, PN, 1,
+                   out.reshape(-1)) == 2
+    # channel rows (--share-channels): row 3 g + c of cluster k takes channel c of the
+    # (E, 3) products of cluster k and writes out[g, e, c]
+    G = R // 3
+    k, c = cluster[:3 * G], np.arange(3 * G) % 3
+    Pc = rng.normal(size=(K * (N + 1), E, 3))
+    Q0, QN = frame_products(Pc.reshape(K * (N + 1), 3 * E), K, N, 3)
+    Pk = Pc.reshape(K, N + 1, E, 3)
+    want = Pk[k, 0, :, c] + np.einsum("rn,rne->re", W[:3 * G], Pk[k, 1:, :, c])
+    tc = tiles(3 * k + c, W[:3 * G])
+    outc = np.full((G, 3 * E), np.nan, np.float32)
+    lanes = output_offsets(tc.dest, E, 3)
+    assert combine(tc.cluster, lanes, tc.weights, ranks, Q0, QN, 3, outc.reshape(-1)) == 0
+    np.testing.assert_allclose(outc.reshape(G, E, 3).transpose(0, 2, 1).reshape(3 * G, E),
+                               want, rtol=1e-5, atol=1e-5)
+    W3 = W[:3 * G].copy()
+    W3[[4, 5], 0] = np.nan  # two channel rows of vertex 1: two bad rows
+    t3 = tiles(3 * k + c, W3)
+    assert combine(t3.cluster, output_offsets(t3.dest, E, 3), t3.weights, ranks, Q0, QN, 3,
+                   outc.reshape(-1)) == 2
+
+
+def test_matrix_products_equal_numpy(rng):
+    """The glossy per-frame products of one-lane (shared) and three-lane stacks."""
+    M, C = 37, 9
+    L = rng.normal(size=(C, 3))
+    out = np.empty((M, C, 3), np.float32)
+    one = rng.normal(size=(M, C, C)).astype(np.float32)
+    matrix_products(one.reshape(1, M * C, C), L, out)
+    np.testing.assert_allclose(out, np.einsum("mij,jc->mic", one, L), rtol=1e-5, atol=1e-5)
+    three = rng.normal(size=(M, C, C, 3)).astype(np.float32)
+    matrix_products(np.ascontiguousarray(three.transpose(3, 0, 1, 2).reshape(3, M * C, C)),
+                    L, out)
+    np.testing.assert_allclose(out, np.einsum("mijc,jc->mic", three, L), rtol=1e-5,
+                               atol=1e-5)
 
 
 def test_slot_order_is_vertex_order_permuted_bit_for_bit(rng):

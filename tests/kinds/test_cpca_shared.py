@@ -63,7 +63,8 @@ def test_each_cluster_error_is_the_svd_tail_of_its_stored_rows(rng):
     T = coloured_glossy(P, 3, rng)
     X = rows_of(T)
     N = 3
-    m = compress(T, "glossy_channel", 4, N, seed=1, share_channels=True).matrix
+    m = compress(T, "glossy_channel", 4, N, seed=1, share_channels=True,
+                 metric="transfer").matrix
     R = m.reconstruct().astype(np.float64)
     for k in range(m.clusters):
         at = m.cluster == k
@@ -169,7 +170,7 @@ def test_symmetric_matrices_are_fitted_as_upper_triangles(tmp_path, rng):
     T = symmetric_glossy(P, 3, rng)
     G, C = T.matrix.shape[:2]
     N = 3
-    c = compress(T, "glossy", 5, N, seed=2)
+    c = compress(T, "glossy", 5, N, seed=2, metric="transfer")
     m = c.matrix
     assert m.means.shape == (5, C * (C + 1) // 2) and c.rows_per_vertex == 1
     X = symmetric_rows(T.matrix)
@@ -190,6 +191,6 @@ def test_symmetric_matrices_are_fitted_as_upper_triangles(tmp_path, rng):
                                Renderer(CAM, P, F, T, albedo, normals=P).frame(L),
                                rtol=1e-5, atol=1e-6)
     data = sample(T, "shadowed", 3, P, F, "glossy")
-    transferfile.save(tmp_path / "s.npz", compress_data(data, 5, N, seed=2))
+    transferfile.save(tmp_path / "s.npz", compress_data(data, 5, N, seed=2, metric="transfer"))
     r = transferfile.load(tmp_path / "s.npz")
     np.testing.assert_array_equal(r.coeffs.matrix.means, m.means)
