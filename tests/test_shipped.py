@@ -22,7 +22,7 @@ def test_in_a_checkout_the_scenes_are_the_repositorys():
 
 def test_unknown_and_missing_scenes_are_one_line_errors(monkeypatch, tmp_path):
     with pytest.raises(PrtError, match=r"no shipped scene 'nope': the shipped scenes are "
-                                       r"armadillo, bunny"):
+                                       r"armadillo, armadillo_glossy, bunny"):
         shipped.scene("nope")
     with pytest.raises(PrtError, match="no shipped scene"):
         shipped.scene("../scenes/bunny")

@@ -32,7 +32,7 @@ Stages (issue 7):
   transfer array, paired run by run with a parallel streaming read of the same bytes; and
   the packing time (once per load).
 * ``cpca`` — clustered-PCA compressed transfer of the bunny, the armadillo (coloured
-  diffuse, order 5) and the glossy bunny at a few (K, N): transfer memory, the image error
+  diffuse, order 5) and their glossy scenes at a few (K, N): transfer memory, the image error
   under lightings the fit never saw, and shading time paired against the uncompressed
   kernels (the glossy transferred-radiance stage and whole frame): ``tools/bench_cpca.py``.
 * ``distributed`` — the bunny scene's precompute on Dask (``local:1``, ``local:2``) against

@@ -1,7 +1,7 @@
 """The ``cpca`` stage of tools/bench.py: clustered-PCA compression of transfer.
 
-For the shipped bunny and armadillo (coloured diffuse, interreflected order 5) and the
-glossy bunny (coloured glossy matrices, interreflected order 5), each compressed at a
+For the shipped bunny and armadillo (coloured diffuse, interreflected order 5) and their
+glossy scenes (coloured glossy matrices, interreflected order 5), each compressed at a
 few (K, N): transfer memory against the uncompressed transfer, the fit's time, the
 rendered-radiance error relative to the uncompressed render under lightings the fit never
 saw (the fit uses no lighting at all: both shipped environment maps and a rotation of
@@ -32,7 +32,10 @@ CASES = (("bunny.toml", "bunny diffuse",
            (128, 0.012, "f16 basis"))),
          ("bunny_glossy.toml", "bunny glossy",
           ((64, 8), (32, 4), (128, 8, "shared"), (96, 8, "shared"), (128, 10, "shared"),
-           (160, 8, "shared"))))
+           (160, 8, "shared"))),
+         ("armadillo_glossy.toml", "armadillo glossy",
+          ((64, 8), (128, 8, "shared"), (160, 8, "shared"), (128, 10, "shared"),
+           (96, 16, "shared"), (128, 14, "shared"))))
 
 #: The refit/assign rounds of a glossy fit (``--max-iterations``): a fit of the 1875- or
 #: 625-float matrix rows to convergence takes 5 to 20 minutes on the shared machine; the
