@@ -25,9 +25,10 @@ The glossy transferred radiance (:func:`combine`: E = 3C outputs per row, or C p
 channel row of ``--share-channels``, whose rows are tiled by (cluster, channel)) reads
 the same tiles: per tile, :data:`OUTPUTS` outputs at a time are accumulated over its
 TILE lanes (OUTPUTS x TILE float32 in registers across the components) and written to
-their rows' places in the (G, C, 3) transferred radiance. This measured ~2x as fast
-(one thread, same run) as rows in file order with one float32 dot product of length N
-per output, and needs no (3G, C) buffer and transpose for channel rows. Its per-frame
+their rows' places in the (G, C, 3) transferred radiance. Against rows in file order
+with one float32 dot product of length N per output (the previous kernel, same run) this
+measured 2.0-2.15x as fast for channel rows, which need no (3G, C) buffer and transpose
+any more, and 1.15-1.2x for rows of 3C. Its per-frame
 products are float32 matrix products of the stacked means and components with the
 lighting (:func:`matrix_products`). Against the uncompressed kernels: README,
 *Compressed transfer*. The float32
@@ -58,8 +59,9 @@ WINDOW = 1 << 15
 #: Tiles per parallel task of :func:`shade3` and :func:`combine`.
 _TASK = 32
 
-#: Outputs per tile that :func:`combine` accumulates at once (4 x TILE float32: 16 AVX2
-#: registers); in development 4 measured a little faster than 2, and 1 half as fast.
+#: Outputs per tile that :func:`combine` accumulates at once (4 x TILE float32; the
+#: kernel is written for 4). In development 2 measured within the noise of 4 (up to 8%
+#: faster on one thread, the same on two), 1 half as fast, 16-lane tiles no faster.
 OUTPUTS = 4
 
 
