@@ -35,7 +35,7 @@ CASES = (("bunny.toml", "bunny diffuse",
            (160, 8, "shared"))),
          ("armadillo_glossy.toml", "armadillo glossy",
           ((64, 8), (128, 8, "shared"), (160, 8, "shared"), (128, 10, "shared"),
-           (96, 16, "shared"), (128, 14, "shared"))))
+           (96, 16, "shared"), (128, 14, "shared"), (80, 18, "shared"), (64, 21, "shared"))))
 
 #: The refit/assign rounds of a glossy fit (``--max-iterations``): a fit of the 1875- or
 #: 625-float matrix rows to convergence takes 5 to 20 minutes on the shared machine; the
