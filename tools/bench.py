@@ -64,9 +64,9 @@ Usage::
 
 ``--quick`` shrinks every problem (fewer directions, no 4096x2048 map, the decimated bunny
 at 64 samples, 100k vertices only, a 256x256 frame, a few CPCA fits of 3 rounds each)
-so the suite runs in about 7 minutes on 2 cores (6.5 measured; the CPCA fits and the Dask
-clusters take most of it); its figures are for smoke-testing, the README's come from a
-full run.
+so the suite runs in about 7 minutes on 2 cores (6.9 measured with both glossy scenes;
+the CPCA fits and the Dask clusters take most of it); its figures are for smoke-testing,
+the README's come from a full run.
 """
 
 import argparse
