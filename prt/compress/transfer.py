@@ -30,7 +30,7 @@ from prt.kinds.cpca import (
 from prt.kinds.glossy import GlossyKind, brdf_band_energy
 from prt.kinds.vector import VectorKind
 from prt.settings import relative_error
-from prt.sh.layout import order_of
+from prt.sh.layout import lm, order_of
 
 __all__ = ["METRICS", "check", "compress", "compress_data", "radiance_scale", "row_length",
            "summary"]
@@ -65,7 +65,7 @@ def radiance_scale(beta: np.ndarray, C: int, layout: str) -> NDArray[np.float64]
     of their squared weights)."""
     beta = np.asarray(beta, np.float64)
     w2 = np.maximum(beta, MIN_BAND_WEIGHT ** 2 * beta.max())
-    w2 = w2[np.repeat(np.arange(beta.size), 2 * np.arange(beta.size) + 1)][:C]
+    w2 = w2[lm(order_of(C))[0]]  # each coefficient's band
     if layout == "triangle":
         i, j = np.triu_indices(C)
         return np.sqrt(0.5 * (w2[i] + w2[j]))

@@ -39,7 +39,7 @@ from prt.kinds.base import TransferKind
 from prt.kinds.registry import infer, register
 from prt.kinds.vector import CHANNEL, SCALAR, VectorKind
 from prt.sh import phong
-from prt.sh.layout import order_of
+from prt.sh.layout import lm, order_of
 
 __all__ = ["GLOSSY", "GLOSSY_CHANNEL", "GlossyKind", "GlossyTransfer"]
 
@@ -207,7 +207,7 @@ def brdf_band_energy(diffuse: ArrayLike, specular: ArrayLike, exponent: ArrayLik
     ct = (np.arange(A) + 0.5) / A
     view = np.stack([np.sqrt(1.0 - ct * ct), np.zeros(A), ct], axis=1)
     n = np.tile([0.0, 0.0, 1.0], (A, 1))
-    band = np.repeat(np.arange(order), 2 * np.arange(order) + 1)
+    band = lm(order)[0]
     for (d0, d1, d2, s0, s1, s2, e), count in zip(unique, counts, strict=True):
         b = brdf_coefficients(n, view, np.tile([d0, d1, d2], (A, 1)),
                               np.tile([s0, s1, s2], (A, 1)), np.full(A, e), order)
