@@ -408,6 +408,7 @@ def bench_rays(rep, quick, repeat):
                 f"direction, per CPU second", len(o) / med, "rays/s", len(o) / base,
                 "per-vertex cast order (paired, CPU time)", med, first, runs,
                 pair_ratio=ratio, pair_ratios=pr)
+    _ceiling(rep, bunny, rays, scenes, repeat)
     # BVH build quality: LOW and HIGH against MEDIUM (the default), build and packet
     # OCCLUDED trace paired in CPU time (a thread per core, one kernel call per piece)
     v32 = np.ascontiguousarray(bunny.positions, np.float32)
@@ -448,6 +449,78 @@ def bench_rays(rep, quick, repeat):
                     precompute_cpu_s=build_q + V * S * med / len(o),
                     precompute_cpu_s_medium=build_m + V * S * base / len(o))
     pool.shutdown()
+
+
+def _ceiling(rep, bunny, rays, scenes, repeat):
+    """What Embree itself offers on these rays, one thread, CPU time, rounds interleaved
+    (each round: the C caller of tools/embree_ceiling.c with one call per ray and with
+    native packets, prt's packet path and embreex's, each alone on one thread): the C
+    packet rate against embreex is the most any packet caller of this library can gain;
+    prt's packet path against the C one is how close prt's kernel gets to it; and, for
+    OCCLUDED, the C packets without ``RTC_SCENE_FLAG_ROBUST`` give that flag's price."""
+    import bench_rays
+
+    from prt.geometry.raycast import RayScene
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ceiling = bench_rays.Ceiling(bunny.positions, bunny.faces, Path(tmp))
+        if not ceiling.available:
+            print(f"  rays       C ceiling left out: {ceiling.why}", flush=True)
+            return
+        one = {p: RayScene(bunny.positions, bunny.faces, path=p, threads=1)
+               for p in ("embreex", "packet")}
+        for S, (o, d) in rays.items():
+            for query in ("OCCLUDED", "INTERSECT"):
+                _ceiling_case(rep, ceiling, one, _query(scenes["packet"], query, o, d), S,
+                              o, d, query, repeat)
+
+
+def _ceiling_case(rep, ceiling, one, answer, S, o, d, query, repeat):
+    """One (rays per vertex, query) case of :func:`_ceiling`; ``answer`` is the packet
+    path's, which the C caller must reproduce (the same work)."""
+    from prt.geometry import embree
+
+    inter = query == "INTERSECT"
+    K = embree.widths()[int(inter)]
+    want = int(np.count_nonzero(answer.prim >= 0 if inter else answer))
+    robust = embree.SCENE_FLAGS
+
+    def c_run(K, flags):
+        _, cpu, hits = ceiling.run(o, d, inter, K, flags)
+        assert hits == want or flags != robust, (hits, want)
+        return cpu
+
+    def py_run(path):
+        t0 = time.process_time()
+        _query(one[path], query, o, d)
+        return time.process_time() - t0
+
+    runs = {k: [] for k in ("single", "packets", "prt", "embreex", "fast")}
+    for _ in range(repeat + 1):  # the first round warms every path up
+        runs["single"].append(c_run(1, robust))
+        runs["packets"].append(c_run(K, robust))
+        runs["prt"].append(py_run("packet"))
+        runs["embreex"].append(py_run("embreex"))
+        if not inter:
+            runs["fast"].append(c_run(K, robust & ~4))
+    runs = {k: v[1:] for k, v in runs.items()}
+
+    def row(case, fn, base, base_name):
+        pr = [b / x for b, x in zip(runs[base], runs[fn], strict=True)]
+        med = statistics.median(runs[fn])
+        rep.add("rays", f"{case}, {S} rays/vertex, one thread, per CPU second", len(o) / med,
+                "rays/s", len(o) / statistics.median(runs[base]),
+                f"{base_name} (interleaved, CPU time)", med, None, runs[fn],
+                pair_ratio=statistics.median(pr), pair_ratios=pr, rays_per_vertex=S)
+
+    one_ray = "rtcIntersect1" if inter else "rtcOccluded1"
+    packets = f"rtc{'Intersect' if inter else 'Occluded'}{K}"
+    row(f"C ceiling {query}, {packets} packets", "packets", "embreex", "embreex, one thread")
+    row(f"packet {query}", "prt", "packets", f"C ceiling, {packets} packets")
+    row(f"C {query}, {one_ray} per ray", "single", "embreex", "embreex, one thread")
+    if not inter:
+        row(f"C ceiling {query} without ROBUST", "fast", "packets",
+            f"C ceiling, {packets} packets, ROBUST")
 
 
 def bench_precompute(rep, quick, repeat):

@@ -10,9 +10,17 @@ goes and which packet order Embree traverses fastest.
   rays sorted by their direction's cell on an octahedral map (Morton order over
   ``cells`` x ``cells``), so a packet holds nearly parallel rays from nearby origins,
   instead of one vertex's rays fanned over part of its hemisphere.
+* :class:`Ceiling` builds and runs ``tools/embree_ceiling.c``: the same rays through a
+  bare C loop over Embree's packet (and one-ray) calls, with no Python or numba: the
+  rate a packet caller of this Embree library can reach at all on this CPU.
 """
 
 from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,3 +62,53 @@ def across_vertices(d: np.ndarray, samples: int, group: int = 16,
         code |= ((i >> bit) & 1) << (2 * bit) | ((j >> bit) & 1) << (2 * bit + 1)
     run = np.arange(len(d)) // (samples * group)
     return np.lexsort((code, run))
+
+
+class Ceiling:
+    """The bare C packet caller of ``tools/embree_ceiling.c``, built once with the
+    system's C compiler into ``workdir``, on one mesh (vertices (V, 3), faces (F, 3)).
+
+    :meth:`run` casts rays (o, d (N, 3) float32) through it once and returns its
+    (wall seconds, CPU seconds, hits); :attr:`available` is False (and :attr:`why`
+    says why) where no compiler could build it, and the bench leaves its rows out.
+    """
+
+    SOURCE = Path(__file__).with_name("embree_ceiling.c")
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, workdir: Path) -> None:
+        self.dir = Path(workdir)
+        self.exe = self.dir / "embree_ceiling"
+        cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+        self.why = "" if cc else "no C compiler (cc, gcc) on PATH"
+        if cc:
+            done = subprocess.run([cc, "-O2", "-march=native", "-o", str(self.exe),
+                                   str(self.SOURCE), "-ldl"], capture_output=True, text=True)
+            self.why = "" if done.returncode == 0 else f"cc failed: {done.stderr.strip()[:200]}"
+        self.available = not self.why
+        self.lib = embree.library_path()
+        self.mesh = (self._write("verts", vertices, np.float32),
+                     self._write("faces", faces, np.uint32))
+        self._rays: tuple[Path, Path] | None = None
+        self._key: tuple[int, int] | None = None
+
+    def _write(self, name: str, a: np.ndarray, dtype) -> Path:
+        path = self.dir / f"{name}.bin"
+        np.ascontiguousarray(a, dtype).tofile(path)
+        return path
+
+    def run(self, o: np.ndarray, d: np.ndarray, intersect: bool, K: int,
+            flags: int = embree.SCENE_FLAGS,
+            quality: int = embree.BUILD_QUALITY) -> tuple[float, float, int]:
+        """One pass over the rays: ``rtcOccludedK`` / ``rtcIntersectK`` packets of K
+        (K = 1: one ``rtcOccluded1`` / ``rtcIntersect1`` per ray), one thread."""
+        key = (id(o), id(d))
+        if self._key != key:  # the rays go to disk once per ray set
+            self._rays = (self._write("origins", o, np.float32),
+                          self._write("dirs", d, np.float32))
+            self._key = key
+        assert self._rays is not None
+        out = subprocess.run(
+            [str(self.exe), self.lib, str(int(intersect)), str(K), str(flags), str(quality),
+             "1", *map(str, self.mesh), *map(str, self._rays)],
+            capture_output=True, text=True, check=True).stdout.split()
+        return float(out[1]), float(out[2]), int(out[3])

@@ -72,10 +72,12 @@ _ERRORS = {1: "unknown error", 2: "invalid argument", 3: "invalid operation",
 #: ~15% slower at 64 and at 4096 rays per vertex, a net loss at both; HIGH builds and
 #: traces the same as MEDIUM (ratios 1.00) on this mesh.
 BUILD_QUALITY = 1
-#: Scene flags (``RTC_SCENE_FLAG_*``): ROBUST (4), embreex's choice. It selects Embree's
+#: Scene flags (``RTC_SCENE_FLAG_*``): ROBUST (4), embreex's choice (embreex cannot be
+#: told otherwise, and both paths must give the same answers). It selects Embree's
 #: watertight triangle test: without it ~6% of rays aimed exactly at shared edges of a
 #: closed mesh pass between the two triangles (measured on an icosphere), at a gain of
-#: ~25% in rate. The precompute casts rays from vertices, whose directions sweep across
+#: 11-17% in OCCLUDED rate on the bunny's precompute rays (tools/embree_ceiling.c, one
+#: thread). The precompute casts rays from vertices, whose directions sweep across
 #: edges: a leak there is light through a closed surface, not worth the speed.
 SCENE_FLAGS = 4
 

@@ -8,35 +8,16 @@ import textwrap
 
 import numpy as np
 import pytest
-import trimesh
+from support import ray_stress_mesh
 
 from prt.errors import PrtError
 from prt.geometry import embree, raycast
 from prt.geometry.raycast import RayScene
 
 
-def _mesh():
-    """A closed icosphere, a box resting on it and a 4 x 4 grid floor: shared edges and
-    vertices, faces of every orientation, coplanar neighbours."""
-    s = trimesh.creation.icosphere(3)
-    b = trimesh.creation.box((0.8, 0.8, 0.8))
-    b.apply_translation((0.0, 0.0, 1.4))
-    xs = np.linspace(-2, 2, 5)
-    gv = np.array([[x, y, -1.0] for y in xs for x in xs])
-    gf = np.array([[i + 5 * j, i + 1 + 5 * j, i + 6 + 5 * j] for j in range(4) for i in range(4)]
-                  + [[i + 5 * j, i + 6 + 5 * j, i + 5 + 5 * j] for j in range(4) for i in range(4)])
-    parts = [(s.vertices, s.faces), (b.vertices, b.faces), (gv, gf)]
-    v, f, base = [], [], 0
-    for pv, pf in parts:
-        v.append(pv)
-        f.append(np.asarray(pf) + base)
-        base += len(pv)
-    return np.vstack(v), np.vstack(f)
-
-
 @pytest.fixture(scope="module")
 def scenes():
-    v, f = _mesh()
+    v, f = ray_stress_mesh()
     return v, f, RayScene(v, f, path="packet"), RayScene(v, f, path="embreex")
 
 
@@ -188,7 +169,7 @@ def test_packet_state_does_not_leak_between_packets(scenes, rng):
 
 
 def test_path_selection(monkeypatch):
-    v, f = _mesh()
+    v, f = ray_stress_mesh()
     monkeypatch.setenv("PRT_RAYS", "embreex")
     assert RayScene(v, f).path == "embreex"
     monkeypatch.setenv("PRT_RAYS", "packet")

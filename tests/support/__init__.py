@@ -19,10 +19,17 @@ A test module never imports another test module: what two of them need goes here
 
 from support.interrupt import ctrl_c_able, interrupt_after
 from support.paths import DATA, ENVMAPS, GRACE, ROOT, SCENES, TESTS
-from support.scenes import integrating_sphere, scene_mesh, sphere_on_ground, unit_sphere, unshadowed
+from support.scenes import (
+    integrating_sphere,
+    ray_stress_mesh,
+    scene_mesh,
+    sphere_on_ground,
+    unit_sphere,
+    unshadowed,
+)
 from support.sphere import QuadricSky, gauss_sphere, poly_sky, project, quat_angle, random_dirs, random_quat
 
 __all__ = ["DATA", "QuadricSky", "ENVMAPS", "GRACE", "ROOT", "SCENES", "TESTS", "gauss_sphere",
            "integrating_sphere", "ctrl_c_able", "interrupt_after", "poly_sky", "project", "quat_angle",
            "random_dirs",
-           "random_quat", "scene_mesh", "sphere_on_ground", "unit_sphere", "unshadowed"]
+           "random_quat", "ray_stress_mesh", "scene_mesh", "sphere_on_ground", "unit_sphere", "unshadowed"]

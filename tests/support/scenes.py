@@ -28,6 +28,25 @@ def scene_mesh(parts):
                                 np.concatenate(D), names=[str(k) for k in range(len(parts))]))
 
 
+def ray_stress_mesh():
+    """A closed icosphere, a box resting on it and a 4 x 4 grid floor: shared edges and
+    vertices, faces of every orientation, coplanar neighbours."""
+    s = trimesh.creation.icosphere(3)
+    b = trimesh.creation.box((0.8, 0.8, 0.8))
+    b.apply_translation((0.0, 0.0, 1.4))
+    xs = np.linspace(-2, 2, 5)
+    gv = np.array([[x, y, -1.0] for y in xs for x in xs])
+    gf = np.array([[i + 5 * j, i + 1 + 5 * j, i + 6 + 5 * j] for j in range(4) for i in range(4)]
+                  + [[i + 5 * j, i + 6 + 5 * j, i + 5 + 5 * j] for j in range(4) for i in range(4)])
+    parts = [(s.vertices, s.faces), (b.vertices, b.faces), (gv, gf)]
+    v, f, base = [], [], 0
+    for pv, pf in parts:
+        v.append(pv)
+        f.append(np.asarray(pf) + base)
+        base += len(pv)
+    return np.vstack(v), np.vstack(f)
+
+
 def sphere_on_ground(subdivisions, resolution, sphere_albedo, ground_albedo):
     """A radius-0.5 icosphere resting on a 4 x 4 ground grid at y = 0: a SimpleNamespace
     mesh (positions, normals, faces int64, albedo float32, double_sided) and the number
