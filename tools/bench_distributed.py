@@ -237,10 +237,23 @@ def _serial_parts(rep, mesh, sc, st, result, ex):
         group = [(i, *plan.bounds[i], results[i]) for i in range(min(8, len(results)))]
         for _ in range(4):
             t_group.append(_wall(lambda: store.save_many(group))[0] / len(group))
-        operator = bouncer.assemble(rows, plan.bounds)
+        # the bounce phase as compute runs it (along a Morton curve of the positions),
+        # paired with the same bounces in vertex order (the order before that change)
+        arrays = mesh_arrays(mesh)
+        order = bouncer.locality_order(arrays.positions)
+        plain = bouncer.assemble(rows, plan.bounds)
+        operator = bouncer.assemble(rows, plan.bounds, order)
         nnz = operator[1].shape[0]
-        t_bounce, (_, applied) = _wall(lambda: bouncer.bounce(
-            T0, mesh_arrays(mesh).albedo, *operator, st.bounces, st.tolerance))
+        pairs = []
+        for _ in range(3):
+            t_plain, (want, _) = _wall(lambda: bouncer.bounce(
+                T0, arrays.albedo, *plain, st.bounces, st.tolerance))
+            t_bounce, (got, applied) = _wall(lambda: bouncer.bounce(
+                T0, arrays.albedo, *operator, st.bounces, st.tolerance, order))
+            assert got.tobytes() == want.tobytes()
+            pairs.append((t_plain, t_bounce))
+        t_plain, t_bounce = (statistics.median(p) for p in zip(*pairs, strict=True))
+        bounce_ratios = [a / b for a, b in pairs]
         data = transferfile.TransferData.from_result(mesh, result, sc.hash)
         t_write = statistics.median(
             _wall(lambda: transferfile.save(Path(tmp) / "t.npz", data))[0] for _ in range(3))
@@ -251,7 +264,9 @@ def _serial_parts(rep, mesh, sc, st, result, ex):
             "written together (one cluster task)", statistics.median(t_group), "s",
             statistics.median(t_save), "alone, same run", higher_is_better=False)
     rep.add("distributed", f"bounce phase, {applied} bounces, nnz={nnz}", t_bounce, "s",
-            higher_is_better=False, nnz=nnz)
+            t_plain, "the same bounces in vertex order (paired, same bits)",
+            higher_is_better=False, nnz=nnz, pair_ratio=statistics.median(bounce_ratios),
+            pair_ratios=bounce_ratios)
     rep.add("distributed", f"final write of the transfer file, V={V}", t_write, "s",
             higher_is_better=False)
     return {"V": V, "t_plan_v": t_plan / V, "geo_bytes_v": geo_bytes / V,

@@ -163,15 +163,17 @@ def compute(mesh: Surface, settings: TransferSettings | None = None, *, executor
 
     if settings.mode == "interreflected":
         rows = [(p["indptr"], p["indices"], p["data"]) for p in parts]
-        indptr, indices, data = bouncer.assemble(
-            rows, [(lo - start, hi - start) for lo, hi in plan.bounds])
+        bounds = [(lo - start, hi - start) for lo, hi in plan.bounds]
         if start:
+            indptr, indices, data = bouncer.assemble(rows, bounds)
             coeffs, applied = bouncer.bounce_given(T0, arrays.albedo, indptr, indices, data,
                                                    _vector(known), settings.bounces,
                                                    settings.tolerance)
-        else:
+        else:  # bounced along a Morton curve: cached gathers, the same bits
+            order = bouncer.locality_order(arrays.positions)
+            indptr, indices, data = bouncer.assemble(rows, bounds, order)
             coeffs, applied = bouncer.bounce(T0, arrays.albedo, indptr, indices, data,
-                                             settings.bounces, settings.tolerance)
+                                             settings.bounces, settings.tolerance, order)
     else:
         coeffs, applied = T0.astype(np.float32), 0
     coeffs = _with_matrices(mesh, arrays, settings, coeffs, parts, start, known)

@@ -185,7 +185,8 @@ def test_kernels_match_their_python_versions(scene):
         tot, lit, nxt, peak = (np.empty((V, 6)), np.empty((V, 6)), np.empty((V, 6)),
                                np.empty((V, 2, 3)))
         init(T0, rho, tot, lit)
-        kern(ipv, c.astype(np.int32), w.astype(np.float32), lit, rho, active, tot, nxt, peak)
+        kern(ipv, c.astype(np.int32), w.astype(np.float32), lit, rho, active, tot, nxt, peak,
+             np.arange(V))
         outs.append((tot, nxt, peak))
     for a, b in zip(*outs, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-15)
