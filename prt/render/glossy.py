@@ -25,61 +25,13 @@ from typing import Any
 import numpy as np
 from numba import prange
 
-from prt._jit import jit, pjit_reassoc
+from prt._jit import pjit_reassoc
 from prt.kinds.glossy import brdf_coefficients
-from prt.render.vbuffer import VisibilityBuffer
+from prt.render.vbuffer import VisibilityBuffer, fold_pairs
 
 #: Camera samples whose BRDF coefficients are computed at once (bounds the temporary
 #: (n, C, 3) float64 array to ~100 MB at order 5).
 _SAMPLE_BLOCK = 1 << 16
-
-
-@jit
-def _count_pairs(ptr, verts):
-    """Distinct vertices per pixel: ptr (P+1,) over the flat (n, 3) ``verts``."""
-    counts = np.zeros(ptr.shape[0] - 1, np.int64)
-    for p in range(ptr.shape[0] - 1):
-        seen = np.empty(3 * (ptr[p + 1] - ptr[p]), np.int64)
-        n = 0
-        for s in range(ptr[p], ptr[p + 1]):
-            for q in range(3):
-                v = verts[s, q]
-                new = True
-                for k in range(n):
-                    if seen[k] == v:
-                        new = False
-                        break
-                if new:
-                    seen[n] = v
-                    n += 1
-        counts[p] = n
-    return counts
-
-
-@jit
-def _fold_pairs(ptr, verts, weights, coef, eptr, erow, eG):
-    """eG[e] = sum over the pixel's samples s and corners q with verts[s, q] = erow[e] of
-    weights[s, q] coef[s] (eptr from :func:`_count_pairs`)."""
-    for p in range(ptr.shape[0] - 1):
-        n = 0
-        e0 = eptr[p]
-        for s in range(ptr[p], ptr[p + 1]):
-            for q in range(3):
-                v = verts[s, q]
-                at = -1
-                for k in range(n):
-                    if erow[e0 + k] == v:
-                        at = k
-                        break
-                if at < 0:
-                    at = n
-                    erow[e0 + n] = v
-                    eG[e0 + n] = 0.0
-                    n += 1
-                w = weights[s, q]
-                for i in range(coef.shape[1]):
-                    for c in range(3):
-                        eG[e0 + at, i, c] += w * coef[s, i, c]
 
 
 #: Pixels per parallel task of :func:`_frame_kernel`.
@@ -159,15 +111,9 @@ class GlossyPixels:
             r0 = grow[sl, 0]  # one object per face: its first corner's material
             coef[sl] = brdf_coefficients(n, -d[hit[sl]], albedo[corners[sl, 0]],
                                          data.specular[r0], data.exponent[r0], order)
-        pixel = hit // S
-        self.pixels, first = np.unique(pixel, return_index=True)
-        ptr = np.append(first, hit.shape[0]).astype(np.int64)
-        counts = _count_pairs(ptr, grow)
-        self._eptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self._erow = np.empty(self._eptr[-1], np.int64)
-        self._eG = np.empty((self._eptr[-1], C, 3), np.float32)
-        _fold_pairs(ptr, grow, (w / S).astype(np.float32), coef, self._eptr, self._erow,
-                    self._eG)
+        self.pixels, self._eptr, self._erow, eG = fold_pairs(
+            hit // S, grow, (w / S).astype(np.float32), coef.reshape(hit.shape[0], 3 * C))
+        self._eG = eG.reshape(-1, C, 3)
 
     @property
     def nbytes(self) -> int:

@@ -41,7 +41,7 @@ from prt.render import background as backgrounds
 from prt.render.background import Background
 from prt.render.glossy import GlossyPixels
 from prt.render.inline import Frame
-from prt.render.vbuffer import DEFAULT_SPP, VisibilityBuffer
+from prt.render.vbuffer import DEFAULT_SPP, PixelWeights, VisibilityBuffer
 from prt.sh.basis import evaluate
 from prt.sh.layout import order_of
 from prt.sh.rotation import rotation_matrix
@@ -171,6 +171,7 @@ class Renderer:
                 camera, origin=tuple(np.subtract(camera.origin, self._shift)),
                 target=tuple(np.subtract(camera.target, self._shift)))
         self.vbuffer = VisibilityBuffer.trace(traced, self.scene, self.spp, mesh=self._mesh)
+        self._weights = PixelWeights(self.vbuffer, self._frame_faces)  # fixed per camera
         # a view-dependent kind reads each vertex's direction toward the eye; fixed per
         # camera, like the visibility buffer
         self._view = None
@@ -300,7 +301,7 @@ class Renderer:
         t2 = time.perf_counter()
         if out is None:
             out = np.empty(self.shape + (3,), np.float32).view(Frame)
-        img = self.vbuffer.resolve(self._frame_faces, radiance, back, out)
+        img = self._weights.apply(radiance, back, out)
         if self._pixels is not None:
             assert self._transferred is not None  # per-pixel kinds: set by _surface_radiance
             self._pixels.add(self._transferred, img)

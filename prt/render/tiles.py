@@ -35,6 +35,12 @@ BAND_BYTES = 256 << 20
 #: directions, the coverage, the background of the open pixels).
 BYTES_PER_SAMPLE = 110
 BYTES_PER_PIXEL = 300
+#: Bytes a renderer keeps per camera sample and per pixel for its interpolation weights
+#: (:class:`prt.render.vbuffer.PixelWeights`): 12 bytes a (pixel, vertex) pair, at most
+#: three pairs a sample (each sample on a triangle of its own; the bunny at 2 and 4 spp
+#: measured 3.4-3.6 pairs a covered pixel), and the pixel's offset and missed fraction.
+WEIGHT_BYTES_PER_SAMPLE = 36
+WEIGHT_BYTES_PER_PIXEL = 12
 
 
 def band_rows(width: int, spp: int, budget: int = BAND_BYTES, sample_bytes: int = 0) -> int:
@@ -74,11 +80,12 @@ def render_bytes(width: int, height: int, spp: int, n_vertices: int, n_coeffs: i
 
 def relight_bytes(width: int, height: int, spp: int, n_vertices: int, n_coeffs: int, kind: str) -> int:
     """Estimated peak bytes of a relighting animation: the whole visibility buffer (kept
-    for every frame: 12 bytes per sample, the directions and coverage), tracing it, and
-    one frame and its 8-bit copies."""
+    for every frame: 12 bytes per sample, the directions and coverage) and its
+    interpolation weights, tracing it, and one frame and its 8-bit copies."""
     pixels = width * height
     extra = registry.get(kind).sample_bytes(n_coeffs)
-    return (pixels * (spp * (BYTES_PER_SAMPLE + 12 + extra) + BYTES_PER_PIXEL + 12 + 11)
+    return (pixels * (spp * (BYTES_PER_SAMPLE + 12 + WEIGHT_BYTES_PER_SAMPLE + extra)
+                      + BYTES_PER_PIXEL + WEIGHT_BYTES_PER_PIXEL + 12 + 11)
             + _transfer_bytes(n_vertices, n_coeffs, kind))
 
 

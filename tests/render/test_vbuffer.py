@@ -8,7 +8,7 @@ import pytest
 from prt.errors import PrtError
 from prt.geometry.camera import Camera
 from prt.geometry.raycast import RayScene
-from prt.render.vbuffer import VisibilityBuffer, _resolve_kernel
+from prt.render.vbuffer import VisibilityBuffer
 
 # A camera at z = 2 looking down -z with a 90 degree vertical field of view: the plane
 # z = 0 is seen with image coordinates x, y in [-2 W/H, 2 W/H] x [-2, 2] world units
@@ -86,20 +86,57 @@ def test_directions_are_the_camera_pixel_centres():
     assert math.isclose(np.linalg.norm(vb.directions[2, 5]), 1.0, rel_tol=1e-12)
 
 
-def test_resolve_kernel_matches_py_func(rng):
-    Hh, Ww, S, V = 3, 4, 4, 5
-    prim = rng.integers(-1, 3, (Hh, Ww, S)).astype(np.int32)
+def _direct(prim, u, v, faces, vals, bg):
+    """The docstring's formula sample by sample in float64: (1/spp) sum over hit samples
+    of the barycentric blend of their face's vertex values, plus (misses / spp) times
+    the background; BACK samples cover the pixel and add nothing."""
+    H, W, S = prim.shape
+    bg = np.broadcast_to(np.asarray(bg, np.float64).reshape(-1, bg.shape[-2], 3)
+                         if bg.ndim == 3 else bg, (H, W, 3))
+    out = np.zeros((H, W, 3))
+    for i in range(H):
+        for j in range(W):
+            for s in range(S):
+                f = prim[i, j, s]
+                if f == -1:
+                    out[i, j] += bg[i, j] / S
+                elif f >= 0:
+                    b = np.array([1.0 - u[i, j, s] - v[i, j, s], u[i, j, s], v[i, j, s]])
+                    out[i, j] += b @ vals[faces[f]].astype(np.float64) / S
+    return out
+
+
+def test_pixel_weights_equal_the_per_sample_formula(rng):
+    """The folded weights (each pixel's distinct vertices) give the per-sample formula
+    to float32 rounding, with misses, BACK samples, shared vertices within a pixel, flat
+    and image backgrounds; and the frame kernel equals its Python form."""
+    from prt.render.vbuffer import BACK, PixelWeights, _apply_kernel
+
+    Hh, Ww, S, V = 5, 6, 4, 7
+    prim = rng.integers(BACK, 4, (Hh, Ww, S)).astype(np.int32)
     u = rng.random((Hh, Ww, S)).astype(np.float32) * 0.5
-    w = rng.random((Hh, Ww, S)).astype(np.float32) * 0.5
-    faces = rng.integers(0, V, (3, 3)).astype(np.int32)
+    v = rng.random((Hh, Ww, S)).astype(np.float32) * 0.5
+    faces = rng.integers(0, V, (4, 3)).astype(np.int32)
+    faces[0] = (2, 2, 5)  # a degenerate face: two corners on one vertex
     vals = rng.random((V, 3)).astype(np.float32)
-    for bg in (rng.random((1, 1, 3)).astype(np.float32),
-               rng.random((Hh, Ww, 3)).astype(np.float32)):
+    vb = VisibilityBuffer(prim, u, v, 4, np.zeros((Hh, Ww, 3)))
+    pw = PixelWeights(vb, faces)
+    assert (prim == BACK).any() and (prim == -1).any()
+    for bg in (rng.random(3).astype(np.float32), rng.random((Hh, Ww, 3)).astype(np.float32)):
+        img = pw.apply(vals, bg)
+        want = _direct(prim, u, v, faces, vals, bg.reshape(1, 1, 3) if bg.ndim == 1 else bg)
+        np.testing.assert_allclose(img, want, rtol=2e-6, atol=1e-7)
+        np.testing.assert_array_equal(vb.resolve(faces, vals, bg), img)
         a = np.empty((Hh, Ww, 3), np.float32)
-        b = np.empty((Hh, Ww, 3), np.float32)
-        _resolve_kernel(prim, u, w, faces, vals, bg, a)
-        _resolve_kernel.py_func(prim, u, w, faces, vals, bg, b)
-        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+        bg3 = np.ascontiguousarray(bg.reshape(1, 1, 3) if bg.ndim == 1 else bg)
+        _apply_kernel.py_func(pw._ptr, pw._vert, pw._w, pw._miss, vals, bg3, a)
+        np.testing.assert_allclose(a, img, rtol=1e-6, atol=1e-7)
+    # at most 3 S pairs per pixel, each vertex once
+    counts = np.diff(pw._ptr)
+    assert counts.max() <= 3 * S and pw.nbytes > 0
+    for p in range(Hh * Ww):
+        ids = pw._vert[pw._ptr[p]:pw._ptr[p + 1]]
+        assert len(set(ids.tolist())) == len(ids)
 
 
 def test_bad_input():
