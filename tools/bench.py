@@ -115,7 +115,11 @@ def paired(base_fn, fn, repeat, clock=time.perf_counter):
     On a shared machine load comes and goes over seconds; a ratio taken within each
     back-to-back pair cancels most of it, so the figure is the median of the pair ratios
     (base time / fn time: > 1 means fn is faster), not the ratio of two medians taken
-    minutes apart. Returns (base_median_s, fn_median_s, fn_first_s, fn_runs, ratio,
+    minutes apart. The order alternates from pair to pair (base first, then fn first),
+    so that whatever favours the second of two back-to-back runs (caches, clocks) does
+    not always favour fn; timed against themselves, a 512 x 512 frame and a whole
+    precompute measured first/second ratios of 1.00 and 0.99 (medians; 0.75-1.13 over
+    single pairs) in development. Returns (base_median_s, fn_median_s, fn_first_s, fn_runs, ratio,
     pair_ratios); the spread of ``pair_ratios`` is the noise of ``ratio``. ``clock``
     ``time.process_time`` measures CPU seconds of all threads instead of wall time:
     blind to the slices other processes take, so steadier on a loaded machine.
@@ -124,15 +128,20 @@ def paired(base_fn, fn, repeat, clock=time.perf_counter):
     t0 = clock()
     fn()
     first = clock() - t0
-    base_runs, runs = [], []
-    for _ in range(repeat):
+
+    def timed_run(f):
         t0 = clock()
-        base_fn()
-        t1 = clock()
-        fn()
-        t2 = clock()
-        base_runs.append(t1 - t0)
-        runs.append(t2 - t1)
+        f()
+        return clock() - t0
+
+    base_runs, runs = [], []
+    for i in range(repeat):
+        if i % 2:
+            runs.append(timed_run(fn))
+            base_runs.append(timed_run(base_fn))
+        else:
+            base_runs.append(timed_run(base_fn))
+            runs.append(timed_run(fn))
     ratios = [b / r for b, r in zip(base_runs, runs, strict=True)]
     return (statistics.median(base_runs), statistics.median(runs), first, runs,
             statistics.median(ratios), ratios)
@@ -495,14 +504,15 @@ def _ceiling_case(rep, ceiling, one, answer, S, o, d, query, repeat):
         _query(one[path], query, o, d)
         return time.process_time() - t0
 
-    runs = {k: [] for k in ("single", "packets", "prt", "embreex", "fast")}
-    for _ in range(repeat + 1):  # the first round warms every path up
-        runs["single"].append(c_run(1, robust))
-        runs["packets"].append(c_run(K, robust))
-        runs["prt"].append(py_run("packet"))
-        runs["embreex"].append(py_run("embreex"))
-        if not inter:
-            runs["fast"].append(c_run(K, robust & ~4))
+    todo = {"single": lambda: c_run(1, robust), "packets": lambda: c_run(K, robust),
+            "prt": lambda: py_run("packet"), "embreex": lambda: py_run("embreex")}
+    if not inter:
+        todo["fast"] = lambda: c_run(K, robust & ~4)
+    runs: dict[str, list[float]] = {k: [] for k in todo}
+    names = list(todo)
+    for i in range(repeat + 1):  # the first round warms every path up
+        for k in names[i % len(names):] + names[:i % len(names)]:  # no path always first
+            runs[k].append(todo[k]())
     runs = {k: v[1:] for k, v in runs.items()}
 
     def row(case, fn, base, base_name):
