@@ -76,7 +76,7 @@ BUILD_QUALITY = 1
 #: told otherwise, and both paths must give the same answers). It selects Embree's
 #: watertight triangle test: without it ~6% of rays aimed exactly at shared edges of a
 #: closed mesh pass between the two triangles (measured on an icosphere), at a gain of
-#: 11-17% in OCCLUDED rate on the bunny's precompute rays (tools/embree_ceiling.c, one
+#: 11-19% in OCCLUDED rate on the bunny's precompute rays (tools/embree_ceiling.c, one
 #: thread). The precompute casts rays from vertices, whose directions sweep across
 #: edges: a leak there is light through a closed surface, not worth the speed.
 SCENE_FLAGS = 4
