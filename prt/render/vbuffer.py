@@ -16,9 +16,11 @@ box filter over the pixel), and the background is blended in by the missed fract
 The surface term is the box-filtered radiance of the covered part of the pixel, so edges
 are antialiased; the background B is taken at the pixel centre. Both weights depend only
 on the camera, so they are folded once per camera (:class:`PixelWeights`): each pixel
-keeps its distinct vertices (~2 at 4 spp) with the summed weight (1/spp) sum_s w_sv
-(float64: they sum to 1 within 1e-16, so a constant field renders exactly), and a frame
-is one pass over them, to the same image bit for bit as interpolating every sample; at
+keeps its distinct vertices (~3.5 for a covered pixel, whatever the samples) with the
+summed weight (1/spp) sum_s w_sv (float64: they sum to 1 within 1e-16, so a constant
+field renders exactly), and a frame is one pass over them. The sums are float64 as
+before, only grouped by vertex instead of by sample, so the image is the same to float32
+rounding (bit for bit on the bunny scene's frames, 192 x 192 to 512 x 512); at
 512 x 512 and 4 spp this ran 1.86x as fast (development, bunny scene: 3.4 ms against
 6.4 ms, same-run pairs), at 192 x 192 and 2 spp as fast (both stay in cache).
 

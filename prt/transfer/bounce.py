@@ -16,9 +16,9 @@ vertex positions (:func:`locality_order`), consecutive vertices see mostly the s
 surfaces and the rows they gather stay in cache: the bounces ran 1.2-1.6x faster on the
 bunny scene (17617 vertices, 1024 rays, 5.5 M nonzeros) and 1.4-1.95x on a subdivided
 armadillo (173k and 692k vertices; docs/DISTRIBUTED.md), 1.0x on a scan whose own vertex
-order already follows its surface. Only where rows live changes,
-not the arithmetic: each row's sum runs over its entries in the same order, so the
-transfer is bit for bit the same.
+order already follows its surface. Only where rows live changes, not the arithmetic:
+each row's sum runs over its entries in the same order, so the transfer is bit for bit
+the same.
 """
 
 from __future__ import annotations
