@@ -68,8 +68,14 @@ LOST_AFTER = 30.0
 #: few enough that finished results do not pile up on the workers.
 WINDOW_PER_THREAD = 4
 
-#: Seconds of work one task aims at (several chunks when chunks are short).
-TASK_SECONDS = 0.1
+#: Seconds of work one task aims at (several chunks when chunks are short). Each task
+#: costs the client, the scheduler and the worker a few ms of CPU on the cores the chunks
+#: need: on 2 cores (bunny scene, 1024 rays, warm `local:2` against 2 threads, 4 rounds)
+#: 0.25 s tasks with the guided end below ran 0.74-0.75 (shadowed) and 0.87
+#: (interreflected) of the threaded rate, against 0.66-0.67 and 0.81 with 0.1 s tasks
+#: ending at a quarter of what is left per thread (twice as many tasks); 0.5 s ran the
+#: same as 0.25 s, 2 s worse (too few tasks to balance the end).
+TASK_SECONDS = 0.25
 
 #: Most chunks in one task.
 MAX_BATCH = 64
@@ -374,9 +380,10 @@ class DaskExecutor(Executor):
 class _Pace:
     """How many chunks one task carries: enough that a task lasts about
     :data:`TASK_SECONDS` (the scheduler's and the client's cost per task, a few ms,
-    stays a small fraction), never so many that fewer than two tasks per worker thread
-    are left to balance the end. The chunks themselves (the plan, the checkpoint) do
-    not change, only how many travel together, so the result cannot depend on it."""
+    stays a small fraction), never more than half of what is left per worker thread
+    (guided: the tasks shrink toward the end, which then balances). The chunks
+    themselves (the plan, the checkpoint) do not change, only how many travel together,
+    so the result cannot depend on it."""
 
     def __init__(self):
         self.total = 0.0
@@ -391,7 +398,7 @@ class _Pace:
             return 1  # measure a chunk first
         per = self.total / self.count
         k = max(1, round(TASK_SECONDS / max(per, 1e-6)))
-        return max(1, min(k, MAX_BATCH, left // (4 * max(1, threads))))
+        return max(1, min(k, MAX_BATCH, left // (2 * max(1, threads))))
 
 
 def _chunk_text(i, args, shared):
