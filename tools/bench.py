@@ -58,13 +58,13 @@ separately as ``first_call_overhead_s`` and never enters a figure. ``ratio`` is 
 
 Usage::
 
-    python tools/bench.py [--quick] [--stages compile,sh,project,precompute,shade,relight,glossy,
-                          cpca,distributed]
+    python tools/bench.py [--quick] [--stages compile,sh,project,rays,precompute,shade,relight,
+                          glossy,cpca,distributed]
                           [--repeat 7] [-o out/bench] [--readme README.md]
 
 ``--quick`` shrinks every problem (fewer directions, no 4096x2048 map, the decimated bunny
 at 64 samples, 100k vertices only, a 256x256 frame, a few CPCA fits of 3 rounds each)
-so the suite runs in about 7 minutes on 2 cores (6.9 measured with both glossy scenes;
+so the suite runs in about 7 minutes on 2 cores (6.3 measured with both glossy scenes;
 the CPCA fits and the Dask clusters take most of it); its figures are for smoke-testing,
 the README's come from a full run.
 """
