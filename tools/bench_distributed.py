@@ -12,7 +12,8 @@ against local threads, and the cost model of a large cluster from measured figur
    their range. Every warm run's bytes are checked equal.
 2. The cost model: seconds per task of the client and scheduler (no-op tasks, windowed
    as a run is), bytes per task (task message and chunk result), the serial parts
-   (plan, mesh scatter, checkpoint write per chunk, bounce phase, final write), and the
+   (plan, mesh scatter, checkpoint write per chunk, bounce phase, final write; the
+   bounce phase also at scale, on a mesh whose buffers leave the caches), and the
    predicted speed-up for 10, 100 and 1000 workers on a million-vertex scene.
 3. The check: many small workers (more processes than cores) running tasks that sleep a
    fixed time (artificial latency, no CPU), measured against the model's prediction.
@@ -186,6 +187,8 @@ def run(rep, quick, repeat):
             _cold(rep, name, samples, mode, max(3, repeat // 2))
         model.update(_serial_parts(rep, mesh, sc, st, res, execs["local:2"]))
         model.update(_per_task(rep, execs["local:2"], mesh, st, quick))
+        if not quick:
+            model.update(_bounce_at_scale(rep, model))
     finally:
         for key in ("local:1", "local:2", "1x2"):
             execs[key].close()
@@ -317,6 +320,58 @@ def _per_task(rep, ex, mesh, st, quick):
     return {"t_task": raw, "t_chunk_noop": per, "task_bytes": msg}
 
 
+#: The mesh of the bounce phase at scale (shared/data: the benchmark skips it without).
+ARMADILLO = ROOT.parent / "shared" / "data" / "meshes" / "armadillo.obj"
+
+
+def _bounce_at_scale(rep, m):
+    """The bounce phase's cost per nonzero and bounce on a mesh whose bounce buffers do
+    not fit in the caches (the armadillo subdivided twice: ~692k vertices, 64 rays,
+    10 bounces, 207 MB per float32 buffer at order 5), for the prediction: the bunny
+    scene's 5 MB stay in the caches, and a million-vertex scene's do not (at ~173k
+    vertices, once subdivided, it measured half the cost per nonzero of this). Returns
+    ``{"t_bounce_nnz_bounce": s}`` (empty without the mesh)."""
+    if not ARMADILLO.is_file():
+        print(f"  distributed bounce phase at scale left out: no {ARMADILLO}", flush=True)
+        return {}
+    from types import SimpleNamespace
+
+    import trimesh
+
+    from prt.geometry import mesh as prt_mesh
+    from prt.geometry import normals
+    from prt.settings import TransferSettings
+    from prt.transfer import bounce as bouncer
+    from prt.transfer.compute import compute
+
+    v, f = prt_mesh.load_mesh(ARMADILLO)
+    v, f, _ = prt_mesh.clean(v, f)
+    for _ in range(2):
+        v, f = trimesh.remesh.subdivide(v, f)
+    big = SimpleNamespace(positions=v, normals=normals.vertex_normals(v, f), faces=f,
+                          albedo=np.full(v.shape, 0.8), double_sided=np.zeros(len(f), bool))
+    got = {}
+    real = bouncer.bounce
+
+    def timed(*args, **kw):
+        t0 = time.perf_counter()
+        out = real(*args, **kw)
+        got.update(seconds=time.perf_counter() - t0, nnz=args[3].shape[0], bounces=out[1])
+        return out
+
+    bouncer.bounce = timed
+    try:
+        compute(big, TransferSettings(order=5, mode="interreflected", samples=64, bounces=10))
+    finally:
+        bouncer.bounce = real
+    per = got["seconds"] / (got["nnz"] * got["bounces"])
+    rep.add("distributed", f"bounce phase at scale (armadillo subdivided twice, V={len(v)}, "
+            f"64 rays/vertex, nnz={got['nnz']}), per nonzero and bounce", per * 1e9, "ns",
+            m["t_bounce_nnz"] / m["bounces"] * 1e9, "the bunny scene's (in cache)",
+            higher_is_better=False, seconds=got["seconds"], bounces=got["bounces"])
+    return {"t_bounce_nnz_bounce": per}
+
+
 def _predict(rep, m, V0, samples):
     """Predicted wall time and speed-up on a million-vertex interreflected scene."""
     for W in (1, 10, 100, 1000):
@@ -340,7 +395,9 @@ def predict(m, W, V, samples):
     serial = {"plan": m["t_plan_v"] * V,
               # a tree of copies: log2(W) rounds worker to worker, one send from the client
               "scatter": geo / BANDWIDTH * (1 + np.log2(max(W, 1))),
-              "bounce": m["t_bounce_nnz"] * m["nnz_ray"] * rays,
+              # per nonzero and bounce at scale when measured (the bunny's is in cache)
+              "bounce": m.get("t_bounce_nnz_bounce", m["t_bounce_nnz"] / m["bounces"])
+              * m["bounces"] * m["nnz_ray"] * rays,
               "write": m["t_write_v"] * V}
     rate = m["interreflected"]["rate_1"]
     cast = rays / (W * rate)
