@@ -49,6 +49,11 @@ def cluster():
 @pytest.fixture(scope="module")
 def executor(cluster):
     with DaskExecutor(cluster.scheduler_address) as ex:
+        # the workers load their kernels at connect; with a cold numba cache (a fresh
+        # clone) one worker's warm-up can outlast a whole 15-chunk run of the other, and
+        # the tests that count the workers seen need both to be ready
+        for f in ex._warm:
+            f.result(timeout=300)
         yield ex
 
 
