@@ -176,7 +176,8 @@ def bounce(T0: np.ndarray, albedo: np.ndarray, indptr: np.ndarray, indices: np.n
 
 def bounce_given(T0: np.ndarray, albedo: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
                  data: np.ndarray, known: np.ndarray, bounces: int | None = None,
-                 tolerance: float | None = None) -> tuple[NDArray[np.float32], int]:
+                 tolerance: float | None = None,
+                 order: np.ndarray | None = None) -> tuple[NDArray[np.float32], int]:
     """Sum of bounces at the last n vertices of a mesh whose first ``start`` vertices'
     transfer is already known: (n, C, 3) float32 and the bounces applied.
 
@@ -187,7 +188,10 @@ def bounce_given(T0: np.ndarray, albedo: np.ndarray, indptr: np.ndarray, indices
     ones held fixed: their gathered light is one sparse product, then the new-to-new
     part of B is bounced as :func:`bounce` does (to ``tolerance``, or ``bounces`` times;
     with a fixed count the light gathered from the known vertices already carries their
-    own bounces, so it is exact only for converged transfer, the default).
+    own bounces, so it is exact only for converged transfer, the default). ``order``
+    (n,): the new vertices (0..n-1) in the order their bounces visit them
+    (:func:`locality_order` of their positions; None is vertex order), the same bits
+    either way.
     """
     n, C = T0.shape
     start = known.shape[0]
@@ -202,14 +206,19 @@ def bounce_given(T0: np.ndarray, albedo: np.ndarray, indptr: np.ndarray, indices
         np.add.at(total, row[old], gathered)
     keep = ~old
     sub_indptr = np.concatenate([[0], np.cumsum(np.bincount(row[keep], minlength=n))])
-    sub_indices = (indices[keep] - start).astype(np.int32)
+    order = np.arange(n, dtype=np.int64) if order is None else np.asarray(order, np.int64)
+    place = np.empty(n, dtype=np.int32)
+    place[order] = np.arange(n, dtype=np.int32)
+    sub_indices = place[indices[keep] - start]  # columns as places (:func:`assemble`)
     sub_data = np.ascontiguousarray(data[keep])
-    rho_new = np.ascontiguousarray(rho[start:])
-    lit = (rho_new[:, None, :] * total).reshape(n, 3 * C).astype(np.float32)
-    total = np.ascontiguousarray(total.reshape(n, 3 * C))
+    rho_new = np.ascontiguousarray(rho[start:][order])
+    lit = (rho_new[:, None, :] * total[order]).reshape(n, 3 * C).astype(np.float32)
+    total = np.ascontiguousarray(total[order].reshape(n, 3 * C))
     done = _iterate(sub_indptr.astype(np.int64), sub_indices, sub_data, total, lit, rho_new,
-                    bounces, tolerance, np.arange(n, dtype=np.int64))
-    return total.reshape(n, C, 3).astype(np.float32), done
+                    bounces, tolerance, order)
+    out = np.empty((n, C, 3), np.float32)
+    out[order] = total.reshape(n, C, 3)
+    return out, done
 
 
 def _iterate(indptr, indices, data, total, lit, rho, bounces, tolerance, order):

@@ -164,11 +164,11 @@ def compute(mesh: Surface, settings: TransferSettings | None = None, *, executor
     if settings.mode == "interreflected":
         rows = [(p["indptr"], p["indices"], p["data"]) for p in parts]
         bounds = [(lo - start, hi - start) for lo, hi in plan.bounds]
-        if start:
+        if start:  # the new vertices bounced along a Morton curve, as below
             indptr, indices, data = bouncer.assemble(rows, bounds)
-            coeffs, applied = bouncer.bounce_given(T0, arrays.albedo, indptr, indices, data,
-                                                   _vector(known), settings.bounces,
-                                                   settings.tolerance)
+            coeffs, applied = bouncer.bounce_given(
+                T0, arrays.albedo, indptr, indices, data, _vector(known), settings.bounces,
+                settings.tolerance, bouncer.locality_order(arrays.positions[start:]))
         else:  # bounced along a Morton curve: cached gathers, the same bits
             order = bouncer.locality_order(arrays.positions)
             indptr, indices, data = bouncer.assemble(rows, bounds, order)

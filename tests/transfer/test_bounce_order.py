@@ -65,3 +65,24 @@ def test_locality_order_is_a_permutation_that_keeps_neighbours_close():
     assert step < 0.1 * random_step  # 0.083 against 1.33 for random order
     assert bouncer.locality_order(np.zeros((0, 3))).shape == (0,)
     assert np.array_equal(bouncer.locality_order(np.ones((3, 3))), [0, 1, 2])  # ties
+
+
+@pytest.mark.parametrize("bounces,tolerance", [(2, None), (None, 1e-7)])
+def test_bounce_given_in_any_order_gives_the_same_bits(bounces, tolerance):
+    """The refinement's solve (new vertices with the old ones held) in Morton and in a
+    random order equals vertex order bit for bit."""
+    rng = np.random.default_rng(11)
+    V, C, start = 300, 4, 200
+    n = V - start
+    nnz = rng.integers(0, 10, n)
+    indptr = np.concatenate([[0], np.cumsum(nnz)]).astype(np.int64)
+    indices = rng.integers(0, V, indptr[-1]).astype(np.int32)
+    data = (rng.random(indptr[-1]) / 10).astype(np.float32)
+    T0, albedo = rng.normal(size=(n, C)), rng.uniform(0.2, 0.9, (V, 3))
+    known = rng.normal(size=(start, C, 3)).astype(np.float32)
+    want, k = bouncer.bounce_given(T0, albedo, indptr, indices, data, known, bounces, tolerance)
+    assert k > 1
+    for order in (bouncer.locality_order(rng.normal(size=(n, 3))), rng.permutation(n)):
+        got, k2 = bouncer.bounce_given(T0, albedo, indptr, indices, data, known, bounces,
+                                       tolerance, order)
+        assert k2 == k and got.tobytes() == want.tobytes()
