@@ -89,7 +89,7 @@ class Ceiling:
         self.mesh = (self._write("verts", vertices, np.float32),
                      self._write("faces", faces, np.uint32))
         self._rays: tuple[Path, Path] | None = None
-        self._key: tuple[int, int] | None = None
+        self._source: tuple[np.ndarray, np.ndarray] | None = None  # the rays on disk
 
     def _write(self, name: str, a: np.ndarray, dtype) -> Path:
         path = self.dir / f"{name}.bin"
@@ -101,11 +101,11 @@ class Ceiling:
             quality: int = embree.BUILD_QUALITY) -> tuple[float, float, int]:
         """One pass over the rays: ``rtcOccludedK`` / ``rtcIntersectK`` packets of K
         (K = 1: one ``rtcOccluded1`` / ``rtcIntersect1`` per ray), one thread."""
-        key = (id(o), id(d))
-        if self._key != key:  # the rays go to disk once per ray set
+        src = self._source
+        if src is None or src[0] is not o or src[1] is not d:  # to disk once per ray set
             self._rays = (self._write("origins", o, np.float32),
                           self._write("dirs", d, np.float32))
-            self._key = key
+            self._source = (o, d)  # held, so the identity test cannot see a reused id
         assert self._rays is not None
         out = subprocess.run(
             [str(self.exe), self.lib, str(int(intersect)), str(K), str(flags), str(quality),

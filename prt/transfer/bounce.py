@@ -116,6 +116,13 @@ def locality_order(positions: np.ndarray, bits: int = 10) -> NDArray[np.int64]:
     return np.argsort(code, kind="stable")
 
 
+def _places(order: np.ndarray) -> NDArray[np.int32]:
+    """Each vertex's place in ``order`` (the inverse permutation): p with order[p] = j."""
+    place = np.empty(len(order), dtype=np.int32)
+    place[order] = np.arange(len(order), dtype=np.int32)
+    return place
+
+
 def assemble(rows: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
              bounds: Sequence[tuple[int, int]], order: np.ndarray | None = None
              ) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.float32]]:
@@ -126,10 +133,7 @@ def assemble(rows: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     the same ``order``; the rows stay in vertex order."""
     nnz = sum(r[1].shape[0] for r in rows)
     V = bounds[-1][1]
-    place = None
-    if order is not None:
-        place = np.empty(V, dtype=np.int32)
-        place[order] = np.arange(V, dtype=np.int32)
+    place = None if order is None else _places(order)
     indptr = np.empty(V + 1, dtype=np.int64)
     indices = np.empty(nnz, dtype=np.int32)
     data = np.empty(nnz, dtype=np.float32)
@@ -207,9 +211,7 @@ def bounce_given(T0: np.ndarray, albedo: np.ndarray, indptr: np.ndarray, indices
     keep = ~old
     sub_indptr = np.concatenate([[0], np.cumsum(np.bincount(row[keep], minlength=n))])
     order = np.arange(n, dtype=np.int64) if order is None else np.asarray(order, np.int64)
-    place = np.empty(n, dtype=np.int32)
-    place[order] = np.arange(n, dtype=np.int32)
-    sub_indices = place[indices[keep] - start]  # columns as places (:func:`assemble`)
+    sub_indices = _places(order)[indices[keep] - start]  # columns as places (:func:`assemble`)
     sub_data = np.ascontiguousarray(data[keep])
     rho_new = np.ascontiguousarray(rho[start:][order])
     lit = (rho_new[:, None, :] * total[order]).reshape(n, 3 * C).astype(np.float32)
