@@ -13,11 +13,14 @@ from __future__ import annotations
 import contextlib
 import glob
 import os
+import signal
 import tempfile
-from collections.abc import Iterator, Sequence
+import threading
+import zipfile
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from prt.errors import PrtError
 from prt.types import PathLike
@@ -230,6 +233,50 @@ def write_folder(folder: PathLike, files: dict[str, bytes]) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+#: The date of every member of the ``.npz`` files prt writes (the zip epoch): equal
+#: arrays give equal bytes, whenever they are written.
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def save_npz(file: PathLike | BinaryIO, members: Mapping[str, Any]) -> None:
+    """Write ``members`` (name -> array) as an uncompressed ``.npz`` to ``file`` (the
+    temporary path of :func:`atomic_path` or :func:`atomic_paths`, or a binary file),
+    what ``numpy.load`` reads: one ``NAME.npy`` per member, no pickles, zip64 headers,
+    every member dated :data:`ZIP_TIME`. A Ctrl-C during the write is taken when it ends
+    (:func:`uninterrupted`): landing inside zipfile's bookkeeping it would become the
+    ValueError of closing a half-open member (and a traceback when the zip is freed)."""
+    import numpy as np
+
+    with uninterrupted(), zipfile.ZipFile(file, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, arr in members.items():
+            info = zipfile.ZipInfo(name + ".npy", date_time=ZIP_TIME)
+            info.compress_type = zipfile.ZIP_STORED
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
+
+
+@contextlib.contextmanager
+def uninterrupted() -> Iterator[None]:
+    """Take a Ctrl-C (SIGINT) that arrives in the block when the block ends, as the
+    ``KeyboardInterrupt`` it would have been: for short writes whose libraries cannot
+    unwind from an interrupt at every point. Only where Python's own handler is in
+    place, on the main thread (the only one that can set handlers); elsewhere the
+    block runs as it is."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield
+        return
+    caught: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        if caught:
+            raise KeyboardInterrupt
 
 
 def write_npy(path: PathLike, array: Any) -> None:

@@ -38,3 +38,18 @@ class ParamError(PrtError):
     def renamed(self, name: str) -> str:
         """The same message about the parameter called ``name`` (a flag, a scene key)."""
         return f"{name} {self.detail}"
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is a Ctrl-C (``KeyboardInterrupt``) or was raised by cleanup code
+    while one unwound the stack (found along ``__context__``): a library's ``finally``
+    that fails on the state the interrupt left (zipfile closing a half-open member)
+    replaces the interrupt with its own error, and the user still pressed Ctrl-C."""
+    seen = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return True
+        seen.add(id(link))
+        link = link.__context__
+    return False

@@ -1,5 +1,6 @@
 """Outputs are written atomically: a failure mid-write leaves the old file intact."""
 
+import numpy as np
 import pytest
 
 from prt import atomic
@@ -76,3 +77,84 @@ def test_write_folder_is_all_or_nothing(tmp_path):
     with pytest.raises(OSError):
         atomic.write_folder(tmp_path / "other", {"ok.txt": b"x", "no/such.txt": b"y"})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["site"]
+
+
+def _ctrl_c():
+    """Ctrl-C as the terminal sends it: SIGINT to this process."""
+    import os
+    import signal
+
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_a_ctrl_c_in_an_uninterrupted_block_is_taken_when_it_ends():
+    import signal
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with atomic.uninterrupted():
+            _ctrl_c()
+            for _ in range(1000):  # bytecodes after the signal: Python would raise here
+                done.append(1)
+    assert len(done) == 1000
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with atomic.uninterrupted():  # no Ctrl-C, no KeyboardInterrupt
+        done.append(2)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_uninterrupted_leaves_other_threads_and_handlers_alone():
+    import signal
+    import threading
+
+    seen = []
+    t = threading.Thread(target=lambda: seen.append(_block_handler()))
+    t.start()
+    t.join()
+    assert seen == [signal.default_int_handler]  # off the main thread: nothing changed
+    mine = signal.signal(signal.SIGINT, lambda s, f: seen.append(s))
+    try:
+        with atomic.uninterrupted():
+            _ctrl_c()
+        assert seen[-1] == signal.SIGINT  # the caller's own handler ran, at once
+    finally:
+        signal.signal(signal.SIGINT, mine)
+
+
+def _block_handler():
+    import signal
+
+    with atomic.uninterrupted():
+        return signal.getsignal(signal.SIGINT)
+
+
+def test_save_npz_survives_a_ctrl_c_inside_zipfile(tmp_path, monkeypatch):
+    """A Ctrl-C landing between zipfile's opening of a member and the handle's return
+    used to become zipfile's ValueError (closing with a member half open); the write now
+    finishes and the interrupt follows as itself."""
+    import zipfile
+
+    real = zipfile._ZipWriteFile.__init__
+    calls = []
+
+    def ctrl_c_in_open(self, *a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            _ctrl_c()
+        real(self, *a, **k)
+
+    monkeypatch.setattr(zipfile._ZipWriteFile, "__init__", ctrl_c_in_open)
+    members = {"a": np.arange(5.0), "b": np.eye(2, dtype=np.float32), "s": np.str_("x")}
+    with pytest.raises(KeyboardInterrupt) as info:
+        with atomic.atomic_path(tmp_path / "f.npz") as tmp:
+            atomic.save_npz(tmp, members)
+    assert info.value.__context__ is None  # nothing replaced it
+    assert len(calls) == 3  # every member was written before the interrupt was taken
+    assert not (tmp_path / "f.npz").exists() and not list(tmp_path.iterdir())
+    monkeypatch.undo()
+    atomic.save_npz(tmp_path / "g.npz", members)
+    with np.load(tmp_path / "g.npz", allow_pickle=False) as z:
+        assert z.files == ["a", "b", "s"]
+        np.testing.assert_array_equal(z["a"], members["a"])
+        assert z["b"].dtype == np.float32 and str(z["s"]) == "x"
+        assert all(i.date_time == atomic.ZIP_TIME for i in z.zip.infolist())

@@ -7,7 +7,8 @@ Subcommands share options and loaders through :mod:`prt.cli.options` and
 :mod:`prt.cli.viewing`, never by importing each other. A library
 :class:`prt.errors.ParamError` is reported with the flag of its parameter. Exit codes: 0 success, 1 failure (a
 :class:`prt.errors.PrtError`, printed as one line without a traceback), 2 usage errors
-(argparse), 130 on Ctrl-C.
+(argparse), 130 on Ctrl-C (also when a library's cleanup fails on what the interrupt
+left: :func:`prt.errors.interrupted`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from collections.abc import Sequence
 
 from prt import __version__
 from prt.cli.options import Formatter, flag_of
-from prt.errors import ParamError, PrtError
+from prt.errors import ParamError, PrtError, interrupted
 
 #: Subcommand modules, in the order ``prt --help`` lists them (pipeline order).
 COMMANDS = ("precompute", "compress", "light", "render", "relight", "export", "view", "demo")
@@ -64,6 +65,15 @@ def _configure_logging(args: argparse.Namespace) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _run(argv)
+    except BaseException as exc:  # also in the imports of the commands' modules (numpy
+        if interrupted(exc):  # turns a Ctrl-C in its own import into an ImportError)
+            return _interrupted()
+        raise
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -72,28 +82,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     _configure_logging(args)
     try:
         code = args.func(args)
-    except ParamError as exc:  # the library names the parameter; say the flag
+    except Exception as exc:
+        return _failed(args, exc)
+    return int(code or 0)
+
+
+def _interrupted() -> int:
+    print("prt: interrupted", file=sys.stderr)
+    return 130
+
+
+def _failed(args: argparse.Namespace, exc: Exception) -> int:
+    """The exit code of a command that raised ``exc``, its one line said; an error that
+    is not the user's (a bug) goes on as a traceback."""
+    if interrupted(exc):  # cleanup code that failed while a Ctrl-C unwound the stack
+        return _interrupted()
+    if isinstance(exc, ParamError):  # the library names the parameter; say the flag
         flag = flag_of(getattr(args, "parser", None), exc.param)
         print(f"prt: error: {exc.renamed(flag) if flag else exc}", file=sys.stderr)
-        return 1
-    except PrtError as exc:
+    elif isinstance(exc, PrtError):
         print(f"prt: error: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:
+    elif isinstance(exc, OSError):
         # a file system failure the library did not anticipate (a read-only or missing
         # folder, a full disk): name the file, no traceback
         name = exc.filename2 or exc.filename
         what = f"{name}: " if name else ""
         print(f"prt: error: {what}{exc.strerror or exc} (is the folder writable, is the disk "
               f"full?)", file=sys.stderr)
-        return 1
-    except MemoryError:
+    elif isinstance(exc, MemoryError):
         # numpy's _ArrayMemoryError is a MemoryError: an absurd size or sample count
         print("prt: error: out of memory; reduce the image size, samples, order or mesh "
               "resolution", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("prt: interrupted", file=sys.stderr)
-        return 130
-    return int(code or 0)
+    else:
+        raise exc
+    return 1
 

@@ -26,7 +26,7 @@ from prt import atomic, lock
 from prt.cli import cpca
 from prt.cli.options import Subparsers, add_command, check_output
 from prt.compress.transfer import check as check_compression
-from prt.errors import ParamError, PrtError
+from prt.errors import ParamError, PrtError, interrupted
 from prt.io import scene as scenemod
 from prt.io import transferfile
 from prt.settings import (
@@ -127,14 +127,11 @@ def run(args: argparse.Namespace) -> int:
         except WorkersLost as exc:  # one line: the message says --resume continues
             discard_if_empty(ckpt)
             raise PrtError(f"{exc} (checkpoint {ckpt})") from None
-        except KeyboardInterrupt:
+        except BaseException as exc:
             if discard_if_empty(ckpt):
-                log.warning("finished chunks are kept in %s; run again with --resume to "
-                            "continue", ckpt)
-            raise
-        except BaseException:
-            if discard_if_empty(ckpt):
-                log.warning("finished chunks are kept in %s; --resume reuses them", ckpt)
+                log.warning("finished chunks are kept in %s; %s", ckpt,
+                            "run again with --resume to continue" if interrupted(exc)
+                            else "--resume reuses them")
             raise
 
 

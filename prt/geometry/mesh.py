@@ -26,10 +26,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from prt import atomic
 from prt.constants import DEGENERATE_AREA, WELD_TOLERANCE
 from prt.errors import PrtError
 from prt.settings import positive_int
@@ -92,6 +94,16 @@ def mesh_files(path: PathLike) -> list[Path]:
                      if isinstance(u, str) and not u.startswith("data:")]
 
 
+def import_trimesh() -> ModuleType:
+    """The ``trimesh`` module, imported on first use (it is slow to import) with a
+    Ctrl-C held until the import ends (:func:`prt.atomic.uninterrupted`): trimesh wraps
+    its optional imports in ``except BaseException``, which would swallow the
+    ``KeyboardInterrupt`` and let the command run on."""
+    with atomic.uninterrupted():
+        import trimesh
+    return trimesh
+
+
 def load_parts(path: PathLike) -> list[MeshPart]:
     """Read the triangle meshes of a file: one part for OBJ/PLY/STL/OFF, one per mesh
     node of a glTF file with its node transform applied (see the module notes).
@@ -102,8 +114,7 @@ def load_parts(path: PathLike) -> list[MeshPart]:
         Unsupported suffix, missing, unreadable or corrupt file, a file without
         triangles, NaN/Inf coordinates, or face indices outside the vertex list.
     """
-    import trimesh  # imported here: trimesh is slow to import and only this needs it
-
+    trimesh = import_trimesh()
     path = Path(path)
     where = f"mesh {str(path)!r}"
     check_suffix(path, where)

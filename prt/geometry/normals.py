@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from prt._jit import jit
 from prt.errors import PrtError
-from prt.geometry.mesh import diagonal, face_areas
+from prt.geometry.mesh import diagonal, face_areas, import_trimesh
 
 
 def vertex_normals(vertices: ArrayLike, faces: ArrayLike, weighting: str = "angle") -> NDArray[np.float64]:
@@ -128,8 +128,7 @@ def crease_normals(vertices: ArrayLike, faces: ArrayLike, crease_angle: float = 
     normals : (V', 3) float64 unit
     source : (V',) int64, the original vertex of each output vertex
     """
-    import trimesh
-
+    trimesh = import_trimesh()
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     a = float(crease_angle)

@@ -53,7 +53,6 @@ _SCALARS = ("format_version", "prt_version", "convention", "order", "mode", "sam
             "bounces", "seed", "scene_hash", "n_traced_faces")
 _ARRAYS = ("positions", "normals", "faces", "albedo", "object_id", "double_sided",
            "object_names", "face_twin")
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # the zip epoch: no wall-clock time in the bytes
 
 
 @dataclass
@@ -219,13 +218,7 @@ def save(path: PathLike, data: TransferData) -> None:
     if data.vertex_transfer != "point":  # files of the point keep their bytes
         members["vertex_transfer"] = np.str_(data.vertex_transfer)
     with atomic.atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
-            for name, arr in members.items():
-                info = zipfile.ZipInfo(name + ".npy", date_time=_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_STORED
-                info.external_attr = 0o644 << 16
-                with zf.open(info, "w", force_zip64=True) as f:
-                    np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
+        atomic.save_npz(tmp, members)
 
 
 def load(path: PathLike, scene_hash: str | None = None) -> TransferData:

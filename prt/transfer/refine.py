@@ -277,13 +277,12 @@ def _save(rounds, k, key, mesh, coeffs, bounces, kind):
     rounds.mkdir(parents=True, exist_ok=True)
     members = {f"t_{n}": a for n, a in registry.get(kind).to_members(coeffs).items()}
     with atomic.atomic_path(rounds / f"round_{k:03d}.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, key=np.array(json.dumps(key, sort_keys=True)), round=k,
-                     bounces=bounces, positions=mesh.positions, normals=mesh.normals,
-                     faces=mesh.faces, albedo=mesh.albedo, object_id=mesh.object_id,
-                     double_sided=mesh.double_sided, face_twin=mesh.twins.face_twin,
-                     n_traced=mesh.twins.n_traced, glossy=mesh.glossy,
-                     specular=mesh.specular, exponent=mesh.exponent, **members)
+        atomic.save_npz(tmp, dict(
+            key=np.array(json.dumps(key, sort_keys=True)), round=k, bounces=bounces,
+            positions=mesh.positions, normals=mesh.normals, faces=mesh.faces,
+            albedo=mesh.albedo, object_id=mesh.object_id, double_sided=mesh.double_sided,
+            face_twin=mesh.twins.face_twin, n_traced=mesh.twins.n_traced,
+            glossy=mesh.glossy, specular=mesh.specular, exponent=mesh.exponent, **members))
     for old in rounds.glob("round_*.npz"):  # only the last round is needed to resume
         if old.name != f"round_{k:03d}.npz":
             old.unlink()

@@ -113,11 +113,8 @@ class ChunkStore:
         a kill before leaves each chunk either complete or absent (recomputed)."""
         with atomic.atomic_paths([self._file(i) for i, _, _, _ in chunks]) as tmps:
             for tmp, (i, lo, hi, arrays) in zip(tmps, chunks, strict=True):
-                with open(tmp, "wb") as fh:
-                    # Any: savez takes the members as keywords, beside its own options
-                    members: dict[str, Any] = {"key": np.str_(self.digest),
-                                               "bounds": np.array([i, lo, hi]), **arrays}
-                    np.savez(fh, **members)
+                atomic.save_npz(tmp, {"key": np.str_(self.digest),
+                                      "bounds": np.array([i, lo, hi]), **arrays})
 
     def clear(self) -> None:
         """Remove the chunks, the manifest and stray temporary files (and the folder, when

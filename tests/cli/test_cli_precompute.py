@@ -141,6 +141,57 @@ def test_ctrl_c_keeps_the_checkpoint_and_exits_130(scene_file, tmp_path, monkeyp
     assert (checkpoint_folder(out) / "manifest.json").is_file()
 
 
+def test_ctrl_c_that_a_library_turns_into_its_own_error_still_exits_130(
+        scene_file, tmp_path, monkeypatch, capsys):
+    """A library whose cleanup fails on the state a Ctrl-C left (zipfile's ValueError on
+    a half-open member) raises its own error: the command still says interrupted, exits
+    130 and keeps the finished chunks for --resume, with no traceback."""
+    from prt.transfer.store import ChunkStore
+
+    real = ChunkStore.save_many
+    calls = []
+
+    def save_then_ctrl_c(self, chunks):
+        calls.append(1)
+        if len(calls) == 3:
+            try:
+                raise KeyboardInterrupt
+            finally:
+                raise ValueError("Can't close the ZIP file while there is an open writing "
+                                 "handle on it")
+        real(self, chunks)
+
+    monkeypatch.setattr(ChunkStore, "save_many", save_then_ctrl_c)
+    out = tmp_path / "t.npz"
+    assert main(["precompute", str(scene_file), "-o", str(out), "-q"]) == 130
+    err = capsys.readouterr().err
+    assert "prt: interrupted" in err and "--resume" in err and "Traceback" not in err
+    assert len(list(checkpoint_folder(out).glob("chunk_*.npz"))) == 2 and not out.exists()
+
+    def bug(self, chunks):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(ChunkStore, "save_many", bug)
+    with pytest.raises(ValueError, match="a bug"):  # a bug without a Ctrl-C: a traceback
+        main(["precompute", str(scene_file), "-o", str(out), "-q", "--resume"])
+
+
+def test_ctrl_c_while_the_commands_import_exits_130(monkeypatch, capsys):
+    """A Ctrl-C in the first second lands in an import (numpy's own turns it into an
+    ImportError): interrupted, 130, no traceback."""
+    import prt.cli
+
+    def import_module(name):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ImportError("importing the numpy C-extensions failed") from None
+
+    monkeypatch.setattr(prt.cli.importlib, "import_module", import_module)
+    assert main(["precompute", "x.toml", "-o", "o.npz"]) == 130
+    assert capsys.readouterr().err == "prt: interrupted\n"
+
+
 @pytest.mark.parametrize(("edit", "args", "match"), [
     (None, ["--samples", "-3"], "samples must be a positive integer, got -3"),
     (None, ["--order", "0"], "order"),
@@ -215,7 +266,7 @@ def test_real_interruption_then_resume(tmp_path, sig):
     proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=120)
     if sig == "SIGINT":
-        assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
+        assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err, err
     else:
         assert proc.returncode == -signal.SIGKILL
     assert not out.exists()

@@ -9,7 +9,8 @@ that has exited, as a killed job's lock would.
 
 Events, in the order a run meets them, each a possible kill point:
 
-* ``chunk-write``: inside a chunk's ``np.savez``, half of its bytes written;
+* ``chunk-write``: inside a chunk's :func:`prt.atomic.save_npz`, half of its bytes
+  written;
 * ``write-array``: before each array member of an ``.npz`` (chunks and the final file);
 * ``fsync``: before each fsync of :mod:`prt.atomic` (a complete temporary file not yet
   renamed, or just renamed);
@@ -22,6 +23,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -62,20 +64,17 @@ class Faults:
             raise Killed(f"killed at event {self.kill_at} ({name})")
 
     def __enter__(self):
-        savez, write_array = np.savez, np.lib.format.write_array
+        save_npz, write_array = atomic.save_npz, np.lib.format.write_array
         fsync, kernel, clear = atomic._fsync, bounce._bounce_kernel, store._clear
 
-        def savez_hook(file, *args, **kw):
+        def save_npz_hook(file, members):
+            if not Path(file).name.startswith(".chunk_"):  # the final file, a round
+                return save_npz(file, members)
             buf = io.BytesIO()
-            savez(buf, *args, **kw)
+            save_npz(buf, members)
             data = buf.getvalue()
-
-            def half():
-                file.write(data[:len(data) // 2])
-                file.flush()
-
-            self._event("chunk-write", half)
-            file.write(data)
+            self._event("chunk-write", lambda: Path(file).write_bytes(data[:len(data) // 2]))
+            Path(file).write_bytes(data)
 
         def write_array_hook(*a, **kw):
             self._event("write-array")
@@ -93,7 +92,7 @@ class Faults:
             self._event("clear")
             return clear(folder)
 
-        self.mp.setattr(store.np, "savez", savez_hook)
+        self.mp.setattr(atomic, "save_npz", save_npz_hook)
         self.mp.setattr(np.lib.format, "write_array", write_array_hook)
         self.mp.setattr(atomic, "_fsync", fsync_hook)
         self.mp.setattr(bounce, "_bounce_kernel", kernel_hook)
